@@ -1,0 +1,350 @@
+"""Third-order integral sliding mode controller (paper section II and eq. 33-35).
+
+s = y - y_d,  z = [s, s', s''],  s''' = chi + Gamma u  (eq. 31).  u = Gamma_nom^-1 (-chi_nom + v)
+turns it into the chain of integrators z' = A z + B v + B beta (eq. 34), and v = v0 + v1:
+
+  v0 = -B^T M z + B^T delta(t)  for 0 <= t <= tF,  -B^T M z  for t > tF            (eq. 9, 11, 35)
+       0 = M A + A^T M - M B B^T M + Q                                            (eq. 10, CARE)
+       delta' = -(A^T - M B B^T) delta = A_m delta,  delta(0) = -H^-1 z(0)
+       H = int_0^tF exp(A_m^T t) B B^T exp(A_m t) dt   (partial reachability gramian)
+  sigma = s'' + zeta3 + 2 xi wn (s' + zeta2) + wn^2 (s + zeta1)                    (eq. 14)
+       zeta1' = zeta2, zeta2' = zeta3, zeta3' = -v0,  zeta(0) = -z(0)  =>  sigma(0) = 0   (sec. II-B)
+  v1 = -alpha sign(sigma)                                                          (eq. 17)
+  gain condition  alpha > (C0 + |KM - 1| u0M + Delta + eta) / Km                   (eq. 20)
+
+Note on signs: section II-B gives zeta_r' = -u0, which is what makes sigma' = u1 + beta + ...
+(eq. 15, 16); section IV-A prints "zeta3' = v0", read here as the same law (zeta3' = -v0).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+import time
+
+import numpy as np
+import scipy.linalg as sla
+
+from .model import ControlModel, Uncertainty
+from .trajectory import Trajectory, trajectory_from_spec
+
+A3 = np.diag([1.0, 1.0], 1)               # eq. 34
+B3 = np.array([[0.0], [0.0], [1.0]])
+
+ISM_OUTPUTS = ("u_P", "u_N", "u", "s", "s_dot", "s_ddot", "sigma", "v0", "v1", "v",
+               "chi_nom", "Gamma_nom", "y_d", "v_d", "a_d", "j_d")
+
+
+class ISMDesignError(ValueError):
+    pass
+
+
+@dataclass
+class ISMSettings:
+    """Tunables (SI): tF s; Q 3x3 (or a 3-list diagonal); xi; omega_n rad/s; alpha m/s^3;
+    bounds: optional overrides of the eq. 20 quantities {C0, Km, KM, Delta, eta, u0M};
+    uncertainty: eq. 30 bounds used to derive C0, Km, KM (see docs/controller.md);
+    u_limit V: numerical guard on |u| (far above the valve's +-10 V; saturation is the plant's)."""
+    tF: float = 0.2
+    Q: list = field(default_factory=lambda: [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]])
+    xi: float = 0.7
+    omega_n: float = 190.0
+    alpha: float = 1e5
+    bounds: dict = field(default_factory=dict)
+    uncertainty: dict = field(default_factory=dict)
+    u_limit: float = 1000.0
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> "ISMSettings":
+        d = dict(d or {})
+        known = set(cls.__dataclass_fields__)
+        extra = set(d) - known
+        if extra:
+            raise ISMDesignError(f"settings: unknown ISM key(s) {sorted(extra)}; known: {sorted(known)}")
+        s = cls(**d)
+        Q = np.asarray(s.Q, dtype=float)
+        if Q.shape == (3,):
+            Q = np.diag(Q)
+        if Q.shape != (3, 3) or not np.allclose(Q, Q.T) or np.min(np.linalg.eigvalsh(Q)) <= 0:
+            raise ISMDesignError("settings.Q must be a symmetric positive definite 3x3 matrix (or a 3-list diagonal)")
+        s.Q = Q.tolist()
+        for name in ("tF", "omega_n", "alpha", "xi", "u_limit"):
+            if not float(getattr(s, name)) > 0:
+                raise ISMDesignError(f"settings.{name} must be > 0")
+        return s
+
+
+# --------------------------------------------------------------------------- finite-time LQ
+@dataclass
+class FiniteTimeLQ:
+    M: np.ndarray        # CARE solution (eq. 10)
+    A_m: np.ndarray      # delta' = A_m delta, A_m = -(A^T - M B B^T)
+    H: np.ndarray        # partial reachability gramian over [0, tF]
+    H_inv: np.ndarray
+    tF: float
+
+    def delta0(self, z0) -> np.ndarray:
+        """delta(0) = -H^-1 z(0)."""
+        return -self.H_inv @ np.asarray(z0, dtype=float)
+
+    def closed_loop(self, z0, ts):
+        """Exact nominal response of z' = A z + B v0 (eq. 7 under eq. 11) at times ts (s), for t <= tF:
+        returns z (n,3), v0 (n,). Augmented state [z; delta]."""
+        Aug = np.block([[A3 - B3 @ B3.T @ self.M, B3 @ B3.T], [np.zeros((3, 3)), self.A_m]])
+        x0 = np.concatenate([np.asarray(z0, float), self.delta0(z0)])
+        ts = np.asarray(ts, dtype=float)
+        xs = np.empty((ts.size, 6))
+        # uniform grids: repeated multiplication by one exponential
+        if ts.size > 2 and np.allclose(np.diff(ts), ts[1] - ts[0]):
+            E = sla.expm(Aug * (ts[1] - ts[0]))
+            x = sla.expm(Aug * ts[0]) @ x0
+            for i in range(ts.size):
+                xs[i] = x
+                x = E @ x
+        else:
+            for i, t in enumerate(ts):
+                xs[i] = sla.expm(Aug * t) @ x0
+        z, d = xs[:, :3], xs[:, 3:]
+        v0 = -(z @ self.M[2]) + d[:, 2]
+        return z, v0
+
+
+def finite_time_lq(Q, tF: float) -> FiniteTimeLQ:
+    """M from the CARE (eq. 10), A_m, and H by Van Loan's block exponential:
+    expm([[-A_m^T, B B^T], [0, A_m]] tF) = [[F11, F12], [0, F22]],  H = F22^T F12."""
+    Q = np.asarray(Q, dtype=float)
+    M = sla.solve_continuous_are(A3, B3, Q, np.eye(1))
+    M = 0.5 * (M + M.T)
+    A_m = -(A3.T - M @ B3 @ B3.T)
+    C = np.zeros((6, 6))
+    C[:3, :3] = -A_m.T
+    C[:3, 3:] = B3 @ B3.T
+    C[3:, 3:] = A_m
+    E = sla.expm(C * tF)
+    H = E[3:, 3:].T @ E[:3, 3:]
+    H = 0.5 * (H + H.T)
+    return FiniteTimeLQ(M=M, A_m=A_m, H=H, H_inv=np.linalg.inv(H), tF=float(tF))
+
+
+# --------------------------------------------------------------------------- gain condition (20)
+def _corners(x):
+    """(lo, hi) of a symmetric bound x or an explicit [lo, hi]."""
+    if isinstance(x, (list, tuple)):
+        return float(x[0]), float(x[1])
+    return -abs(float(x)), abs(float(x))
+
+
+def uncertainty_bounds(model: ControlModel, uncertainty: dict | None = None, j_d_max: float = 0.0) -> dict:
+    """C0, Km, KM of eq. 3 for the transformed system (33): s''' = chi_bar + Gamma_bar v,
+    Gamma_bar = Gamma / Gamma_nom, chi_bar = chi - Gamma_bar chi_nom, evaluated on a grid of the
+    operating range (p_P, p_N, y, v, sign u, y_d''') and at the corners of the eq. 30 bounds.
+
+    uncertainty keys (defaults): dT 30 K; dM [0, 1.0] kg (the paper's +125 % mass);
+    dphi = flow.residual_max kg/s; dpsi = flow.residual_max / flow.u_max kg/(s V); v_max 1.0 m/s;
+    j_d_max (m/s^3, default: the reference's peak jerk).
+    """
+    unc = dict(uncertainty or {})
+    extra = set(unc) - {"dT", "dM", "dphi", "dpsi", "v_max", "j_d_max"}
+    if extra:
+        raise ISMDesignError(f"settings.uncertainty: unknown key(s) {sorted(extra)}")
+    f = model.flow
+    dT = _corners(unc.get("dT", 30.0))
+    dM = _corners(unc.get("dM", [0.0, 1.0]))
+    dM = (max(dM[0], -0.9 * model.M), dM[1])
+    dphi = _corners(unc.get("dphi", f.residual_max))
+    dpsi = _corners(unc.get("dpsi", f.residual_max / max(f.u_max, 1e-12)))
+    v_max = float(unc.get("v_max", 1.0))
+    j_max = float(unc.get("j_d_max", j_d_max))
+    p_lo, p_hi, y_lo, y_hi = model.operating_range()
+    ps = np.linspace(p_lo, p_hi, 9)
+    P_P, P_N, Y, V = np.meshgrid(ps, ps, np.linspace(y_lo, y_hi, 5), np.linspace(-v_max, v_max, 3), indexing="ij")
+    Km, KM, C0 = math.inf, -math.inf, 0.0
+    for sgn in (1.0, -1.0):
+        G_nom = model.Gamma(P_P, P_N, Y, sgn)
+        for jd in {-j_max, 0.0, j_max}:
+            chi_nom = model.chi(P_P, P_N, V, Y, jd)
+            for a in dT:
+                for b in dM:
+                    for c in dphi:
+                        for d in dpsi:
+                            un = Uncertainty(dT=a, dM=b, dphi=c, dpsi=d)
+                            G_bar = model.Gamma(P_P, P_N, Y, sgn, un) / G_nom
+                            chi_bar = model.chi(P_P, P_N, V, Y, jd, un) - G_bar * chi_nom
+                            Km = min(Km, float(G_bar.min()))
+                            KM = max(KM, float(G_bar.max()))
+                            C0 = max(C0, float(np.abs(chi_bar).max()))
+    return {"C0": C0, "Km": Km, "KM": KM,
+            "from": {"dT": list(dT), "dM": list(dM), "dphi": list(dphi), "dpsi": list(dpsi),
+                     "v_max": v_max, "j_d_max": j_max,
+                     "p_range": [p_lo, p_hi], "y_range": [y_lo, y_hi]}}
+
+
+def alpha_min(C0: float, Km: float, KM: float, u0M: float, Delta: float, eta: float) -> float:
+    """Right-hand side of eq. 20: (C0 + |KM - 1| u0M + Delta + eta) / Km."""
+    if not Km > 0:
+        return math.inf
+    return (C0 + abs(KM - 1.0) * u0M + Delta + eta) / Km
+
+
+# --------------------------------------------------------------------------- design
+@dataclass
+class ISMDesign:
+    M: np.ndarray
+    A_m: np.ndarray
+    H: np.ndarray
+    z0: np.ndarray
+    delta0: np.ndarray
+    tF: float
+    v0_bound: float          # max |v0| over [0, tF] on the nominal chain of integrators (u0M)
+    t_v0_bound: float        # where it occurs, s
+    lambdas: tuple           # (omega_n^2, 2 xi omega_n) of sigma (eq. 14)
+    alpha: float
+    alpha_min: float         # eq. 20 right-hand side
+    alpha_ok: bool
+    bounds: dict             # C0, Km, KM, Delta, eta, u0M used in eq. 20, and where they came from
+    Gamma_nom_min: float | None = None
+
+    def as_dict(self) -> dict:
+        return {
+            "M": self.M.tolist(), "A_m": self.A_m.tolist(), "H": self.H.tolist(),
+            "z0": self.z0.tolist(), "delta0": self.delta0.tolist(), "tF": self.tF,
+            "v0_bound": self.v0_bound, "t_v0_bound": self.t_v0_bound,
+            "lambdas": list(self.lambdas), "alpha": self.alpha, "alpha_min": self.alpha_min,
+            "alpha_ok": self.alpha_ok, "bounds": self.bounds, "Gamma_nom_min": self.Gamma_nom_min,
+        }
+
+
+def _max_abs_jerk(traj: Trajectory) -> float:
+    return max((60.0 * abs(s.y1 - s.y0) / (s.t1 - s.t0) ** 3 for s in traj.moves()), default=0.0)
+
+
+def design_ism(model: ControlModel | dict | None = None, settings: dict | ISMSettings | None = None,
+               reference=None, y0: float = 0.0, z0=None) -> ISMDesign:
+    """ISM design (paper IV-A): M, delta(0) for z(0), the v0 bound, and the eq. 20 check.
+
+    z(0) = [y0 - y_d(0), -v_d(0), -a_d(0)] from `reference` (spec, preset name or Trajectory;
+    default "paper") unless `z0` is given. `model` (ControlModel or its dict) supplies the default
+    eq. 20 bounds and the Gamma_nom > 0 check; without a model, C0/Km/KM must be in settings.bounds.
+    """
+    s = settings if isinstance(settings, ISMSettings) else ISMSettings.from_dict(settings)
+    if isinstance(model, dict):
+        model = ControlModel.from_dict(model)
+    traj = trajectory_from_spec(reference if reference is not None else "paper")
+    if z0 is None:
+        yd, vd, ad, _ = traj.eval(0.0)
+        z0 = [y0 - yd, -vd, -ad]
+    z0 = np.asarray(z0, dtype=float)
+    lq = finite_time_lq(s.Q, s.tF)
+    ts = np.linspace(0.0, s.tF, 4001)
+    _, v0 = lq.closed_loop(z0, ts)
+    i = int(np.argmax(np.abs(v0)))
+    u0M = float(abs(v0[i]))
+    b = dict(s.bounds)
+    extra = set(b) - {"C0", "Km", "KM", "Delta", "eta", "u0M"}
+    if extra:
+        raise ISMDesignError(f"settings.bounds: unknown key(s) {sorted(extra)}")
+    G_min = None
+    source = "settings.bounds"
+    if model is not None:
+        G_min = model.check_Gamma_positive()
+        if not {"C0", "Km", "KM"} <= set(b):
+            derived = uncertainty_bounds(model, s.uncertainty, j_d_max=_max_abs_jerk(traj))
+            source = {"derived_from_model": derived.pop("from")}
+            for key in ("C0", "Km", "KM"):
+                b.setdefault(key, derived[key])
+    elif not {"C0", "Km", "KM"} <= set(b):
+        raise ISMDesignError("design_ism: without a model, settings.bounds must give C0, Km and KM")
+    b.setdefault("Delta", 0.0)
+    b.setdefault("eta", 100.0)
+    b.setdefault("u0M", u0M)
+    a_min = alpha_min(b["C0"], b["Km"], b["KM"], b["u0M"], b["Delta"], b["eta"])
+    bounds = {k: float(b[k]) for k in ("C0", "Km", "KM", "Delta", "eta", "u0M")}
+    bounds["source"] = source
+    return ISMDesign(M=lq.M, A_m=lq.A_m, H=lq.H, z0=z0, delta0=lq.delta0(z0), tF=s.tF,
+                     v0_bound=u0M, t_v0_bound=float(ts[i]),
+                     lambdas=(s.omega_n ** 2, 2.0 * s.xi * s.omega_n), alpha=float(s.alpha),
+                     alpha_min=float(a_min), alpha_ok=bool(s.alpha > a_min), bounds=bounds,
+                     Gamma_nom_min=G_min)
+
+
+# --------------------------------------------------------------------------- the discrete controller
+class ISMController:
+    """Sampled ISM law. `step(t, meas)` with meas = [y, v, a, p_P, p_N, T_P, T_N] (SI) returns the
+    tuple of ISM_OUTPUTS. z(0), delta(0) and zeta(0) = -z(0) are taken at the first sample; its time
+    is the origin of the tF window. Between samples v0 is held (zero-order hold), and zeta and delta
+    are propagated exactly over the actual interval (closed-form for the triple integrator,
+    exp(A_m h) for delta)."""
+
+    output_names = ISM_OUTPUTS
+
+    def __init__(self, model: ControlModel, reference, settings: dict | ISMSettings | None = None,
+                 h: float = 1e-3, check_model: bool = True):
+        self.model = model if isinstance(model, ControlModel) else ControlModel.from_dict(model)
+        self.settings = settings if isinstance(settings, ISMSettings) else ISMSettings.from_dict(settings)
+        self.traj = trajectory_from_spec(reference)
+        self.h = float(h)
+        if check_model:
+            self.Gamma_min = self.model.check_Gamma_positive()
+        st = self.settings
+        self.lq = finite_time_lq(st.Q, st.tF)
+        self._Mrow = [float(c) for c in self.lq.M[2]]          # B^T M
+        self._Phi_h = sla.expm(self.lq.A_m * self.h)
+        self._lam1 = st.omega_n ** 2
+        self._lam2 = 2.0 * st.xi * st.omega_n
+        self._Gamma_floor = 1e-6 * abs(self.model.Gamma(*(2 * [self.model.equilibrium_pressure()]), 0.0, 1.0))
+        self.reset()
+
+    def reset(self):
+        self.t0 = None
+        self.t_prev = None
+        self.delta = None
+        self.zeta = None
+        self.v0_prev = 0.0
+
+    def _advance(self, t: float):
+        """Propagate zeta over [t_prev, t] with v0_prev held, and delta to t."""
+        dt = t - self.t_prev
+        if dt < 0:
+            raise ValueError(f"time went backwards: {t} < {self.t_prev}")
+        z1, z2, z3 = self.zeta
+        w = self.v0_prev
+        # zeta' = A zeta - B v0 over dt, exact for constant v0
+        self.zeta = (z1 + dt * z2 + 0.5 * dt * dt * z3 - dt ** 3 / 6.0 * w,
+                     z2 + dt * z3 - 0.5 * dt * dt * w,
+                     z3 - dt * w)
+        if abs(dt - self.h) <= 1e-9 * self.h:
+            self.delta = self._Phi_h @ self.delta
+        else:
+            self.delta = sla.expm(self.lq.A_m * (t - self.t0)) @ self.delta0
+
+    def step(self, t: float, meas):
+        y, v, a, p_P, p_N = float(meas[0]), float(meas[1]), float(meas[2]), float(meas[3]), float(meas[4])
+        y_d, v_d, a_d, j_d = self.traj.eval(t)
+        s, s_dot, s_ddot = y - y_d, v - v_d, a - a_d
+        if self.t0 is None:
+            self.t0 = t
+            self.delta0 = self.lq.delta0((s, s_dot, s_ddot))
+            self.delta = self.delta0
+            self.zeta = (-s, -s_dot, -s_ddot)                  # sigma(0) = 0
+        elif t != self.t_prev:
+            self._advance(t)
+        self.t_prev = t
+        z1, z2, z3 = self.zeta
+        sigma = s_ddot + z3 + self._lam2 * (s_dot + z2) + self._lam1 * (s + z1)   # eq. 14
+        m = self._Mrow
+        v0 = -(m[0] * s + m[1] * s_dot + m[2] * s_ddot)                           # eq. 35
+        if t - self.t0 <= self.settings.tF * (1 + 1e-12):
+            v0 += float(self.delta[2])
+        v1 = -self.settings.alpha * (1.0 if sigma > 0 else (-1.0 if sigma < 0 else 0.0))  # eq. 17
+        self.v0_prev = v0
+        vv = v0 + v1
+        model = self.model
+        chi = model.chi(p_P, p_N, v, y, j_d)                                      # eq. 32
+        w = -chi + vv
+        Gamma = model.Gamma(p_P, p_N, y, 1.0 if w >= 0 else -1.0)  # Gamma_nom > 0 => sign u = sign w
+        if not Gamma > self._Gamma_floor:
+            Gamma = self._Gamma_floor
+        u = w / Gamma
+        lim = self.settings.u_limit
+        if not (-lim <= u <= lim):
+            u = lim if u > 0 else (-lim if u < 0 else 0.0)   # also maps NaN to 0
+        return (u, -u, u, s, s_dot, s_ddot, sigma, v0, v1, vv, chi, Gamma, y_d, v_d, a_d, j_d)
