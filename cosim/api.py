@@ -1,0 +1,53 @@
+"""Python API: the CLI is a thin layer over these functions.
+
+>>> from cosim.api import load_scenario, run_scenario
+>>> results = run_scenario(load_scenario("scenarios/nominal.yaml"))
+>>> df = results[0].dataframe()          # pandas DataFrame of the time series
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .errors import CosimError
+from .master import OpenLoopSource, RunResult, run_one
+from .scenario import Scenario, load_scenario  # noqa: F401  (re-exported)
+
+
+def run_names(sc: Scenario) -> list[str]:
+    return [c.name for c in sc.controllers] + ([sc.open_loop.name] if sc.open_loop else [])
+
+
+def run_scenario(sc: Scenario, controller: str | None = None, out: str | Path = "results",
+                 progress: bool = True) -> list[RunResult]:
+    """Run every controller of ``sc`` (or only ``controller``); one RunResult each."""
+    names = run_names(sc)
+    if controller is not None and controller not in names:
+        raise CosimError(f"--controller {controller}: no such controller in {sc.name} "
+                         f"(available: {', '.join(names)})")
+    results = []
+    for name in names:
+        if controller is not None and name != controller:
+            continue
+        results.append(run_one(sc, name, _factory(sc, name), Path(out), progress=progress))
+    return results
+
+
+def _factory(sc: Scenario, name: str):
+    if sc.open_loop is not None and name == sc.open_loop.name:
+        from .signals import make_signal
+
+        base = getattr(sc, "_base_dir", Path("."))
+        fP = make_signal(sc.open_loop.u_P, base, "open_loop.u_P")
+        fN = make_signal(sc.open_loop.u_N, base, "open_loop.u_N")
+        return lambda: OpenLoopSource(name, fP, fN)
+    spec = next(c for c in sc.controllers if c.name == name)
+    from .controllers import start_controller
+
+    return lambda: start_controller(sc, spec)
+
+
+def design_scenario(sc: Scenario) -> dict:
+    from .controllers import design
+
+    return {c.name: {"kind": c.kind, **design(sc, c)} for c in sc.controllers}

@@ -1,0 +1,213 @@
+"""The ``cosim`` command line. Every command is a thin layer over the Python API (cosim.api).
+
+Exit codes: 0 success; 1 acceptance criteria failed (compare); 2 usage or input error (bad scenario,
+missing file, missing FMU variable); 3 a run stopped on a simulation fault (results so far are kept
+and marked incomplete); 130 interrupted by Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from .errors import CosimError, SimulationFault
+
+EPILOG = """\
+examples:
+  cosim run scenarios/nominal.yaml
+  cosim run scenarios/nominal.yaml --controller ISM --set plant.parameters.M=1.8 --out /tmp/res
+  cosim compare scenarios/nominal.yaml scenarios/robustness_mass.yaml
+  cosim validate scenarios/nominal.yaml
+  cosim design scenarios/nominal.yaml --json
+  cosim build-plant && cosim inspect build/ElectroPneumaticPlant.fmu
+
+exit codes: 0 ok, 1 acceptance criteria failed, 2 usage/input error, 3 simulation fault, 130 Ctrl-C
+"""
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="cosim", formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG,
+        description="FMI co-simulation testbench for electropneumatic servo control "
+                    "(ISM vs classical state feedback, after Girin et al., CDC 2006).")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    def scen(sp, many=False):
+        if many:
+            sp.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario YAML files")
+        else:
+            sp.add_argument("scenario", metavar="SCENARIO", help="scenario YAML file")
+        sp.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a scenario field by its path, e.g. plant.parameters.M=1.8 or "
+                             "controllers.ISM.ism.alpha=5e4 (repeatable; VALUE is YAML)")
+
+    r = sub.add_parser("run", help="run a scenario (each controller in its own process)",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Run every controller of SCENARIO against the plant FMU and write "
+                                   "OUT/<scenario>/<controller>/{timeseries.csv,metrics.json,"
+                                   "manifest.json,*.png}.",
+                       epilog="example:\n  cosim run scenarios/nominal.yaml --controller CF "
+                              "--set plant.parameters.M=1.8")
+    scen(r)
+    r.add_argument("--controller", metavar="NAME", help="run only this controller")
+    r.add_argument("--out", default="results", metavar="DIR", help="results folder (default: results)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
+
+    c = sub.add_parser("compare", help="run scenarios and write the ISM-vs-CF comparison report",
+                       description="Run every controller of every SCENARIO, write report.md, "
+                                   "comparison.json and figures; exit 1 if any acceptance criterion fails.")
+    scen(c, many=True)
+    c.add_argument("--out", default="results", metavar="DIR", help="results folder (default: results)")
+    c.add_argument("--reference", metavar="DIR", help="also check the runs against stored reference "
+                                                       "time series in DIR")
+    c.add_argument("--quiet", action="store_true", help="no progress bars")
+
+    v = sub.add_parser("validate", help="check a scenario file without running it")
+    scen(v)
+
+    d = sub.add_parser("design", help="print the computed controller designs of a scenario")
+    scen(d)
+    d.add_argument("--json", action="store_true", help="machine-readable output")
+
+    i = sub.add_parser("inspect", help="show an FMU's version, kinds, variables, units and capabilities")
+    i.add_argument("fmu", metavar="FMU")
+    i.add_argument("--json", action="store_true", help="machine-readable output")
+
+    b = sub.add_parser("build-plant", help="build the plant FMU (build/ElectroPneumaticPlant.fmu)")
+    b.add_argument("--out", metavar="PATH", help="output .fmu path")
+
+    s = sub.add_parser("schema", help="print the JSON Schema of scenario files")
+    s.add_argument("--out", metavar="PATH", help="write to PATH instead of printing")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return _COMMANDS[args.command](args)
+    except SimulationFault as e:
+        print(f"cosim: error: {e}", file=sys.stderr)
+        res = getattr(e, "result", None)
+        if res is not None:
+            print(f"cosim: partial results kept in {res.directory} (marked incomplete)", file=sys.stderr)
+        return 3
+    except CosimError as e:
+        print(f"cosim: error: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print("cosim: interrupted; results so far are kept and marked incomplete", file=sys.stderr)
+        return 130
+
+
+def _load(args):
+    from .scenario import load_scenario
+
+    return load_scenario(args.scenario, args.overrides)
+
+
+def cmd_run(args) -> int:
+    from .api import run_scenario
+
+    sc = _load(args)
+    results = run_scenario(sc, controller=args.controller, out=args.out, progress=not args.quiet)
+    if not args.quiet:
+        print(summary_table(results))
+        print(f"results: {Path(args.out) / sc.name}")
+    return 0
+
+
+def summary_table(results) -> str:
+    keys = [("convergence_time_s", "conv [s]", 1, "{:.3f}"), ("overshoot_percent", "overshoot [%]", 1, "{:.2f}"),
+            ("steady_state_max_error_m", "ss err [mm]", 1e3, "{:.3f}"), ("rms_error_m", "rms [mm]", 1e3, "{:.3f}"),
+            ("max_abs_u_V", "max|u| [V]", 1, "{:.2f}"), ("u_total_variation_V", "TV(u) [V/s]", 1, "{:.0f}"),
+            ("pressure_min_Pa", "p min [bar]", 1e-5, "{:.2f}"), ("pressure_max_Pa", "p max [bar]", 1e-5, "{:.2f}"),
+            ("realtime_factor", "x realtime", 1, "{:.1f}")]
+    head = ["run"] + [k[1] for k in keys]
+    rows = []
+    for r in results:
+        row = [f"{r.scenario}/{r.name}"]
+        for key, _, scale, fmt in keys:
+            v = r.metrics.get(key)
+            row.append("-" if v is None or (isinstance(v, float) and math.isnan(v)) else fmt.format(v * scale))
+        rows.append(row)
+    widths = [max(len(str(x)) for x in col) for col in zip(head, *rows)]
+    line = lambda cells: "  ".join(str(c).rjust(w) if i else str(c).ljust(w)  # noqa: E731
+                                   for i, (c, w) in enumerate(zip(cells, widths)))
+    return "\n".join([line(head), line(["-" * w for w in widths])] + [line(r) for r in rows])
+
+
+def cmd_validate(args) -> int:
+    sc = _load(args)
+    from .api import run_names
+
+    print(f"{args.scenario}: valid scenario '{sc.name}' "
+          f"({len(run_names(sc))} run(s): {', '.join(run_names(sc))}; "
+          f"{sc.time.stop - sc.time.start:g} s at h = {sc.time.step:g} s)")
+    return 0
+
+
+def cmd_design(args) -> int:
+    from .api import design_scenario
+
+    sc = _load(args)
+    designs = design_scenario(sc)
+    if args.json:
+        from .recording import sanitize
+
+        print(json.dumps(sanitize(designs), indent=2))
+    else:
+        for name, d in designs.items():
+            print(f"== {name} ({d['kind']})")
+            for k, val in d.items():
+                if k != "kind":
+                    print(f"  {k}: {val}")
+    return 0
+
+
+def cmd_inspect(args) -> int:
+    from .fmu_info import describe, format_description
+
+    info = describe(Path(args.fmu))
+    print(json.dumps(info, indent=2) if args.json else format_description(info))
+    return 0
+
+
+def cmd_build_plant(args) -> int:
+    from plant_fmu.build import DEFAULT_FMU_PATH, build_fmu
+
+    out = Path(args.out) if args.out else DEFAULT_FMU_PATH
+    path = build_fmu(out)
+    print(f"built {path}")
+    return 0
+
+
+def cmd_schema(args) -> int:
+    from .scenario import json_schema
+
+    text = json.dumps(json_schema(), indent=2) + "\n"
+    if args.out:
+        Path(args.out).write_text(text)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def cmd_compare(args) -> int:
+    from .compare import compare
+
+    return compare(args.scenarios, args.overrides, Path(args.out), reference=args.reference,
+                   progress=not args.quiet)
+
+
+_COMMANDS = {"run": cmd_run, "validate": cmd_validate, "design": cmd_design, "inspect": cmd_inspect,
+             "build-plant": cmd_build_plant, "schema": cmd_schema, "compare": cmd_compare}
+
+if __name__ == "__main__":
+    sys.exit(main())

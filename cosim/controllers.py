@@ -1,0 +1,91 @@
+"""Glue between scenarios and the controller package: design-model parameters, the flow fit, and the
+configuration each controller process receives."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+from .errors import CosimError
+
+
+def _plant_default(name: str) -> float:
+    from plant_fmu.parameters import DEFAULTS
+
+    return float(DEFAULTS[name][0])
+
+
+@lru_cache(maxsize=8)
+def _flow_fit(p_supply: float, p_exhaust: float, T_supply: float):
+    from controller.model import fit_flow_polynomials
+    from plant_fmu.flow_table import chamber_flow_grid
+
+    u, p, qm = chamber_flow_grid(p_supply=p_supply, p_exhaust=p_exhaust, T_supply=T_supply)
+    return fit_flow_polynomials(u, p, qm)
+
+
+def design_model_fields(sc) -> dict:
+    """The ControlModel fields for a scenario: design_model values, else the plant's defaults."""
+    dm = sc.design_model
+    pick = lambda v, name: float(v) if v is not None else _plant_default(name)  # noqa: E731
+    S = _plant_default("S")
+    stroke = _plant_default("stroke")
+    V_dead = pick(dm.V_dead, "V_dead")
+    T = pick(dm.T, "T_supply")
+    p_supply = pick(dm.p_supply, "p_supply")
+    p_exhaust = pick(dm.p_exhaust, "p_exhaust")
+    flow = _flow_fit(p_supply, p_exhaust, T)
+    return {
+        "M": pick(dm.M, "M"), "S": S, "V0": V_dead + S * stroke / 2, "k": dm.k, "r": 287.0, "T": T,
+        "b_v": pick(dm.b_v, "b_v"), "K_r": pick(dm.K_spring, "K_spring"), "flow": flow,
+    }
+
+
+def controller_config(sc, spec) -> dict:
+    fields = design_model_fields(sc)
+    model = dict(fields)
+    model["flow"] = fields["flow"].as_dict()
+    return {
+        "controller": spec.kind,
+        "name": spec.name,
+        "h": sc.time.step,
+        "t0": sc.time.start,
+        "y0": _y0(sc),
+        "reference": sc.reference,
+        "model": model,
+        "settings": spec.settings.model_dump(mode="json"),
+        "seed": sc.seed,
+    }
+
+
+def _y0(sc) -> float:
+    from .master import _plant_y0
+
+    return _plant_y0(sc)
+
+
+def design(sc, spec) -> dict:
+    """The computed design of one controller, as a JSON-able dict."""
+    from controller.cf import design_cf
+    from controller.ism import design_ism
+    from controller.model import ControlModel
+
+    cfg = controller_config(sc, spec)
+    model = ControlModel.from_dict(cfg["model"])
+    try:
+        if spec.kind == "ism":
+            d = design_ism(model, cfg["settings"], reference=cfg["reference"], y0=cfg["y0"], t0=cfg["t0"])
+        else:
+            d = design_cf(model, cfg["settings"])
+    except ValueError as e:
+        raise CosimError(f"controllers.{spec.name}: design failed: {e}") from None
+    return d.as_dict()
+
+
+def start_controller(sc, spec):
+    from controller.link import ControllerError, ControllerLink
+
+    try:
+        return ControllerLink.start(controller_config(sc, spec), transport=spec.transport,
+                                    timeout_s=spec.timeout_s)
+    except ControllerError as e:
+        raise CosimError(str(e)) from None

@@ -1,0 +1,28 @@
+"""User-facing errors of the testbench.
+
+Every error a user can cause or meet (a bad scenario, a missing FMU variable, an FMU call that fails,
+a controller that dies) is raised as a :class:`CosimError` whose message is one line that names the
+file, field, component, FMI call or signal concerned. The CLI prints that line and exits non-zero;
+it never shows a traceback for these.
+"""
+
+
+class CosimError(Exception):
+    """An error with a one-line, actionable message for the user."""
+
+    exit_code = 2
+
+
+class ScenarioError(CosimError):
+    """A scenario or sweep file is invalid (names the file, line and field path)."""
+
+
+class SimulationFault(CosimError):
+    """A run stopped on a fault: FMU call, NaN/inf, controller death or timeout, out-of-range output."""
+
+    exit_code = 3
+
+    def __init__(self, message: str, component: str = "", time: float | None = None):
+        super().__init__(message)
+        self.component = component
+        self.time = time

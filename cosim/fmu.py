@@ -1,0 +1,313 @@
+"""FMU files and FMU slaves: safe extraction, model descriptions, and a lean stepping wrapper.
+
+- :func:`extract_fmu` unpacks an FMU once into a cache folder keyed by the archive's sha256
+  (``$COSIM_CACHE_DIR`` or ``~/.cache/pneumatic-cosim/fmu/<sha>``). Archive members that would escape
+  that folder (``..``, absolute paths, links) are refused before anything is written. Nothing is ever
+  extracted into the working directory. A stable folder also lets a compiled right-hand side
+  (numba's on-disk cache inside ``resources/``) survive between runs.
+- :class:`FMUSlave` wraps fmpy's low-level FMI 2.0 / 3.0 co-simulation API. Value references are
+  resolved once; the per-step calls go straight to the C functions with preallocated buffers; every
+  FMI call's status is checked and a failure becomes a one-line :class:`SimulationFault` that names
+  the FMU, the call, the simulated time and the FMU's last log messages.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import stat
+import tempfile
+import zipfile
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CosimError, SimulationFault
+
+_STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+
+
+def cache_root() -> Path:
+    root = os.environ.get("COSIM_CACHE_DIR")
+    if root:
+        return Path(root)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "pneumatic-cosim"
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def check_archive(path: Path) -> None:
+    """Refuse FMU archives whose members would escape the extraction folder."""
+    try:
+        zf = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError) as e:
+        raise CosimError(f"{path}: not a readable FMU (zip) archive: {e}") from None
+    with zf:
+        for info in zf.infolist():
+            name = info.filename
+            parts = name.replace("\\", "/").split("/")
+            if name.startswith(("/", "\\")) or (len(name) > 1 and name[1] == ":"):
+                raise CosimError(f"{path}: archive member '{name}' has an absolute path; refusing to extract")
+            if ".." in parts:
+                raise CosimError(f"{path}: archive member '{name}' escapes the extraction folder; refusing to extract")
+            mode = info.external_attr >> 16
+            if stat.S_ISLNK(mode):
+                raise CosimError(f"{path}: archive member '{name}' is a symbolic link; refusing to extract")
+
+
+def extract_fmu(path: str | Path) -> tuple[Path, str]:
+    """Extract ``path`` (once) into the cache; return (folder, sha256)."""
+    path = Path(path)
+    if not path.is_file():
+        raise CosimError(f"{path}: FMU file not found")
+    sha = sha256_file(path)
+    target = cache_root() / "fmu" / sha[:20]
+    if (target / "modelDescription.xml").is_file():
+        return target, sha
+    check_archive(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".extract-", dir=target.parent))
+    try:
+        with zipfile.ZipFile(path) as zf:
+            zf.extractall(tmp)
+        try:
+            os.replace(tmp, target)
+        except OSError:  # another process won the race; its copy is identical
+            shutil.rmtree(tmp, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return target, sha
+
+
+def read_description(path: str | Path):
+    from fmpy import read_model_description
+
+    try:
+        return read_model_description(str(path), validate=False)
+    except Exception as e:  # fmpy raises plain Exceptions for broken XML
+        raise CosimError(f"{path}: cannot read modelDescription.xml: {e}") from None
+
+
+def variables_by_name(md) -> dict:
+    return {v.name: v for v in md.modelVariables}
+
+
+class FMUSlave:
+    """One co-simulation instance of an FMU (FMI 2.0 or 3.0), with a lean per-step path.
+
+    Use :meth:`resolve_outputs` and :meth:`resolve_inputs` once, then per step
+    :meth:`read_outputs` (fills :attr:`outputs` in place), :meth:`write_inputs` and :meth:`do_step`.
+    """
+
+    def __init__(self, path: str | Path, label: str = "plant"):
+        self.path = Path(path)
+        self.label = label
+        self.unzipdir, self.sha256 = extract_fmu(self.path)
+        self.md = read_description(self.unzipdir / "modelDescription.xml")
+        if self.md.coSimulation is None:
+            raise CosimError(f"{self.path}: FMU has no co-simulation interface (Model Exchange only)")
+        self.fmi_version = self.md.fmiVersion
+        self.guid = self.md.guid
+        self.vars = variables_by_name(self.md)
+        self.log: deque[str] = deque(maxlen=20)
+        self.last_call = ""
+        self.time = 0.0
+        self._fmu = None
+        self._instantiated = False
+        self._in_init = False
+
+    # -- life cycle ---------------------------------------------------------------------------
+    def instantiate(self) -> None:
+        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, \
+            fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
+        from fmpy.fmi3 import FMU3Slave
+        from fmpy import calloc, free
+
+        ident = self.md.coSimulation.modelIdentifier
+        self.last_call = "instantiate"
+        if self.fmi_version.startswith("2"):
+            lib = self.unzipdir / "binaries" / _platform_dir() / (ident + _shared_suffix())
+            if not lib.is_file():
+                raise CosimError(f"{self.path}: no binary for this platform ({lib.relative_to(self.unzipdir)} missing)")
+            self._fmu = FMU2Slave(guid=self.guid, unzipDirectory=str(self.unzipdir),
+                                  modelIdentifier=ident, instanceName=self.label)
+
+            def logger(env, name, status, category, message):
+                self._log(status, category, message)
+
+            cb = fmi2CallbackFunctions()
+            cb.logger = fmi2CallbackLoggerTYPE(logger)
+            cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+            cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+            try:
+                from fmpy.logging import addLoggerProxy
+                addLoggerProxy(ctypes.byref(cb))
+            except Exception:
+                pass
+            self._callbacks = cb
+            self._guard("instantiate", lambda: self._fmu.instantiate(callbacks=cb, loggingOn=True))
+            self._raw_get = self._fmu._functions["fmi2GetReal"]
+            self._raw_set = self._fmu._functions["fmi2SetReal"]
+            self._raw_step = self._fmu._functions["fmi2DoStep"]
+        elif self.fmi_version.startswith("3"):
+            self._fmu = FMU3Slave(guid=self.guid, unzipDirectory=str(self.unzipdir),
+                                  modelIdentifier=ident, instanceName=self.label)
+
+            def log3(env, status, category, message):
+                self._log(status, category, message)
+
+            self._guard("instantiate", lambda: self._fmu.instantiate(loggingOn=True, logMessage=log3))
+            self._raw_get = self._fmu._functions["fmi3GetFloat64"]
+            self._raw_set = self._fmu._functions["fmi3SetFloat64"]
+            self._raw_step = self._fmu._functions["fmi3DoStep"]
+            self._ev = ctypes.c_bool()
+            self._term = ctypes.c_bool()
+            self._early = ctypes.c_bool()
+            self._last_t = ctypes.c_double()
+        else:
+            raise CosimError(f"{self.path}: FMI version {self.fmi_version} is not supported (2.0 or 3.0 only)")
+        self._instantiated = True
+
+    def _log(self, status, category, message):
+        try:
+            text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+        except Exception:
+            text = "<undecodable log message>"
+        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+        self.log.append(f"[{label}] {' '.join(text.split())}")
+
+    def _fault(self, call: str, detail: str = "") -> SimulationFault:
+        logs = "; ".join(list(self.log)[-3:])
+        msg = f"{self.label} ({self.path.name}): {call} failed at t={self.time:.6g} s"
+        if detail:
+            msg += f" ({detail})"
+        if logs:
+            msg += f" — FMU log: {logs}"
+        return SimulationFault(msg, component=self.label, time=self.time)
+
+    def _guard(self, call: str, fn):
+        self.last_call = call
+        try:
+            return fn()
+        except SimulationFault:
+            raise
+        except Exception as e:
+            raise self._fault(call, str(e)) from None
+
+    def set_parameters(self, values: dict[str, float]) -> None:
+        """Set real-valued start values (already converted to the FMU's declared units)."""
+        for name, value in values.items():
+            vr = self.vars[name].valueReference
+            if self.fmi_version.startswith("2"):
+                self._guard(f"fmi2SetReal({name})", lambda: self._fmu.setReal([vr], [float(value)]))
+            else:
+                self._guard(f"fmi3SetFloat64({name})", lambda: self._fmu.setFloat64([vr], [float(value)]))
+
+    def initialize(self, start: float, stop: float) -> None:
+        self.time = start
+        if self.fmi_version.startswith("2"):
+            self._guard("fmi2SetupExperiment", lambda: self._fmu.setupExperiment(startTime=start, stopTime=stop))
+            self._guard("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
+            self._guard("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
+        else:
+            self._guard("fmi3EnterInitializationMode",
+                        lambda: self._fmu.enterInitializationMode(startTime=start, stopTime=stop))
+            self._guard("fmi3ExitInitializationMode", self._fmu.exitInitializationMode)
+
+    def close(self) -> None:
+        """Terminate and free the instance; safe to call more than once, and after a fault."""
+        if self._fmu is None:
+            return
+        fmu, self._fmu = self._fmu, None
+        if self._instantiated:
+            try:
+                fmu.terminate()
+            except Exception:
+                pass
+            try:
+                fmu.freeInstance()
+            except Exception:
+                pass
+
+    # -- lean per-step path --------------------------------------------------------------------
+    def resolve_outputs(self, names: list[str]) -> np.ndarray:
+        """Resolve ``names`` once; return the array that :meth:`read_outputs` fills in place."""
+        vrs = [self.vars[n].valueReference for n in names]
+        self._out_vr = (ctypes.c_uint32 * len(vrs))(*vrs)
+        self._out_n = len(vrs)
+        self._out_buf = (ctypes.c_double * len(vrs))()
+        self.outputs = np.ctypeslib.as_array(self._out_buf)
+        self._out_names = list(names)
+        return self.outputs
+
+    def resolve_inputs(self, names: list[str]) -> np.ndarray:
+        """Resolve ``names`` once; return the array that :meth:`write_inputs` sends."""
+        vrs = [self.vars[n].valueReference for n in names]
+        self._in_vr = (ctypes.c_uint32 * len(vrs))(*vrs)
+        self._in_n = len(vrs)
+        self._in_buf = (ctypes.c_double * len(vrs))()
+        self.inputs = np.ctypeslib.as_array(self._in_buf)
+        return self.inputs
+
+    def read_outputs(self) -> np.ndarray:
+        comp = self._fmu.component
+        if self.fmi_version.startswith("2"):
+            st = self._raw_get(comp, self._out_vr, self._out_n, self._out_buf)
+        else:
+            st = self._raw_get(comp, self._out_vr, self._out_n, self._out_buf, self._out_n)
+        if st > 1:
+            raise self._fault("fmi2GetReal" if self.fmi_version.startswith("2") else "fmi3GetFloat64",
+                              f"status {_STATUS[st] if st < 6 else st}")
+        return self.outputs
+
+    def write_inputs(self) -> None:
+        comp = self._fmu.component
+        if self.fmi_version.startswith("2"):
+            st = self._raw_set(comp, self._in_vr, self._in_n, self._in_buf)
+        else:
+            st = self._raw_set(comp, self._in_vr, self._in_n, self._in_buf, self._in_n)
+        if st > 1:
+            raise self._fault("fmi2SetReal" if self.fmi_version.startswith("2") else "fmi3SetFloat64",
+                              f"status {_STATUS[st] if st < 6 else st}")
+
+    def do_step(self, t: float, h: float) -> None:
+        self.time = t
+        comp = self._fmu.component
+        if self.fmi_version.startswith("2"):
+            st = self._raw_step(comp, t, h, 1)
+            call = "fmi2DoStep"
+        else:
+            st = self._raw_step(comp, t, h, True, ctypes.byref(self._ev), ctypes.byref(self._term),
+                                ctypes.byref(self._early), ctypes.byref(self._last_t))
+            call = "fmi3DoStep"
+        if st > 1:
+            raise self._fault(call, f"status {_STATUS[st] if st < 6 else st}")
+
+
+def _platform_dir() -> str:
+    import platform
+    import sys
+
+    machine = platform.machine().lower()
+    if sys.platform.startswith("linux"):
+        return "linux64" if machine in ("x86_64", "amd64") else f"{machine}-linux"
+    if sys.platform == "darwin":
+        return "darwin64"
+    return "win64"
+
+
+def _shared_suffix() -> str:
+    import sys
+
+    return ".so" if sys.platform.startswith("linux") else (".dylib" if sys.platform == "darwin" else ".dll")

@@ -1,0 +1,106 @@
+"""Run metrics: each is defined here once, and documented with the same formula in docs/metrics.md.
+
+Notation: e(t) = y(t) - y_d(t) is the tracking error, s0 = e(t_0) the initial error, and
+W_c = [t_0, t_c_end] the convergence window (by default up to the first move of the reference).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def convergence_time(t: np.ndarray, e: np.ndarray, band: float, t_end: float) -> float:
+    """First time after which |e| stays within ``band`` up to ``t_end`` (NaN if it never does).
+
+    Returned relative to t[0]. If |e(t_end)| > band the run has not converged: NaN.
+    """
+    mask = t <= t_end + 1e-12
+    tt, ee = t[mask], np.abs(e[mask])
+    if tt.size == 0 or ee[-1] > band:
+        return math.nan
+    outside = np.nonzero(ee > band)[0]
+    if outside.size == 0:
+        return 0.0
+    i = outside[-1] + 1  # first sample of the final stretch inside the band
+    return float(tt[i] - t[0])
+
+
+def overshoot_percent(t: np.ndarray, e: np.ndarray, t_end: float) -> float:
+    """Largest excursion of y beyond y_d on the side opposite to the initial error, in % of |s0|,
+    over the convergence window. 0 when the error never changes sign."""
+    s0 = e[0]
+    if s0 == 0.0:
+        return 0.0
+    mask = t <= t_end + 1e-12
+    beyond = -math.copysign(1.0, s0) * e[mask]
+    return float(max(0.0, beyond.max()) / abs(s0) * 100.0)
+
+
+def steady_state_max_error(t: np.ndarray, e: np.ndarray, windows: list[tuple[float, float]]) -> float:
+    """max |e| over the union of the steady-state windows [t0, t1]."""
+    mask = np.zeros(t.shape, dtype=bool)
+    for a, b in windows:
+        mask |= (t >= a - 1e-12) & (t <= b + 1e-12)
+    if not mask.any():
+        return math.nan
+    return float(np.abs(e[mask]).max())
+
+
+def rms_error(e: np.ndarray) -> float:
+    """sqrt(mean(e^2)) over the whole run."""
+    return float(np.sqrt(np.mean(np.square(e))))
+
+
+def max_abs_u(u_P: np.ndarray, u_N: np.ndarray) -> float:
+    """max over the run of |u_P| and |u_N| as applied to the plant, V."""
+    return float(max(np.abs(u_P).max(), np.abs(u_N).max()))
+
+
+def u_total_variation_per_second(t: np.ndarray, u: np.ndarray) -> float:
+    """Chattering: sum |u[k+1] - u[k]| divided by the run duration, V/s."""
+    dur = t[-1] - t[0]
+    if dur <= 0:
+        return 0.0
+    return float(np.abs(np.diff(u)).sum() / dur)
+
+
+def compute_metrics(data: dict[str, np.ndarray], *, band: float, t_conv_end: float,
+                    windows: list[tuple[float, float]], wall_time_s: float) -> dict[str, float]:
+    """All metrics of DESIGN.md from a recorded run (arrays keyed by column name)."""
+    t, e = data["time"], data["e"]
+    pressures = np.concatenate([data["p_P"], data["p_N"]])
+    duration = float(t[-1] - t[0])
+    return {
+        "convergence_time_s": convergence_time(t, e, band, t_conv_end),
+        "overshoot_percent": overshoot_percent(t, e, t_conv_end),
+        "steady_state_max_error_m": steady_state_max_error(t, e, windows),
+        "rms_error_m": rms_error(e),
+        "max_abs_u_V": max_abs_u(data["u_P"], data["u_N"]),
+        "u_total_variation_V": u_total_variation_per_second(t, data["u_P"]),
+        "pressure_min_Pa": float(pressures.min()),
+        "pressure_max_Pa": float(pressures.max()),
+        "wall_time_s": float(wall_time_s),
+        "realtime_factor": float(duration / wall_time_s) if wall_time_s > 0 else math.inf,
+    }
+
+
+def check_criteria(metrics: dict[str, float], criteria: dict) -> list[dict]:
+    """Evaluate acceptance criteria {metric: Criterion(min, max)}; NaN fails any bound."""
+    out = []
+    for name, crit in criteria.items():
+        value = metrics.get(name, math.nan)
+        ok = value is not None and not (isinstance(value, float) and math.isnan(value))
+        if ok and crit.min is not None and value < crit.min:
+            ok = False
+        if ok and crit.max is not None and value > crit.max:
+            ok = False
+        bound = []
+        if crit.min is not None:
+            bound.append(f">= {crit.min:g}")
+        if crit.max is not None:
+            bound.append(f"<= {crit.max:g}")
+        out.append({"metric": name, "value": value, "min": crit.min, "max": crit.max,
+                    "bound": " and ".join(bound), "passed": bool(ok)})
+    return out

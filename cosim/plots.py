@@ -1,0 +1,81 @@
+"""Figures in the manner of the paper: Fig. 3/6 (position and error), Fig. 4 (pressures and force),
+Fig. 5 (u_P and u_N); one run, or several runs overlaid."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+_COLORS = ["tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown"]
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def fig_position(runs: dict[str, dict], path: Path, title: str = "") -> Path:
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)
+    first = next(iter(runs.values()))
+    a1.plot(first["time"], first["y_d"] * 1e3, "k--", lw=1.2, label="desired y_d")
+    for i, (name, d) in enumerate(runs.items()):
+        c = _COLORS[i % len(_COLORS)]
+        a1.plot(d["time"], d["y"] * 1e3, color=c, lw=1.1, label=name)
+        a2.plot(d["time"], d["e"] * 1e3, color=c, lw=1.1, label=name)
+    a1.set_ylabel("position y [mm]")
+    a2.set_ylabel("error y - y_d [mm]")
+    a2.set_xlabel("time [s]")
+    a1.legend(loc="best", fontsize=8)
+    a1.grid(alpha=0.3)
+    a2.grid(alpha=0.3)
+    a1.set_title(title or "Position and error (cf. paper Fig. 3 / Fig. 6)")
+    return _save(fig, path)
+
+
+def fig_pressures(runs: dict[str, dict], path: Path, title: str = "") -> Path:
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)
+    for i, (name, d) in enumerate(runs.items()):
+        c = _COLORS[i % len(_COLORS)]
+        a1.plot(d["time"], d["p_P"] / 1e5, color=c, lw=1.1, label=f"{name} p_P")
+        a1.plot(d["time"], d["p_N"] / 1e5, color=c, lw=1.1, ls="--", label=f"{name} p_N")
+        if "F_pneumatic" in d:
+            a2.plot(d["time"], d["F_pneumatic"], color=c, lw=1.1, label=f"{name} S(p_P - p_N)")
+    a1.set_ylabel("pressure [bar abs]")
+    a2.set_ylabel("force [N]")
+    a2.set_xlabel("time [s]")
+    a1.legend(loc="best", fontsize=8, ncol=2)
+    a2.legend(loc="best", fontsize=8)
+    a1.grid(alpha=0.3)
+    a2.grid(alpha=0.3)
+    a1.set_title(title or "Chamber pressures and pneumatic force (cf. paper Fig. 4)")
+    return _save(fig, path)
+
+
+def fig_voltages(runs: dict[str, dict], path: Path, title: str = "") -> Path:
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)
+    for i, (name, d) in enumerate(runs.items()):
+        c = _COLORS[i % len(_COLORS)]
+        a1.plot(d["time"], d["u_P"], color=c, lw=0.9, label=name)
+        a2.plot(d["time"], d["u_N"], color=c, lw=0.9, label=name)
+    a1.set_ylabel("u_P [V]")
+    a2.set_ylabel("u_N [V]")
+    a2.set_xlabel("time [s]")
+    for a in (a1, a2):
+        a.set_ylim(-11, 11)
+        a.grid(alpha=0.3)
+    a1.legend(loc="best", fontsize=8)
+    a1.set_title(title or "Servodistributor voltages (cf. paper Fig. 5)")
+    return _save(fig, path)
+
+
+def run_figures(data: dict, out_dir: Path, title: str = "") -> list[Path]:
+    runs = {title.split("/")[-1].strip() or "run": data}
+    return [fig_position(runs, out_dir / "fig3_position.png", title),
+            fig_pressures(runs, out_dir / "fig4_pressures.png", title),
+            fig_voltages(runs, out_dir / "fig5_voltages.png", title)]

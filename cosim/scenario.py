@@ -1,0 +1,493 @@
+"""Scenario files: a strict schema, a safe YAML loader with line numbers, and ``--set`` overrides.
+
+A scenario describes one experiment: the plant (built-in or any FMU, with parameters), the time grid,
+the reference trajectory, the controllers to evaluate (or an open-loop input), the sampling delay,
+the metric settings, the acceptance criteria, the seed and what to record. Every field is documented
+in ``docs/scenarios.md``; the JSON Schema for editors is ``docs/scenario.schema.json``
+(``cosim schema`` prints it).
+
+Errors name the file, the line where the YAML has one, and the field path, for example
+``scenarios/x.yaml:14: controllers[1].ism.alpha: Input should be greater than or equal to 0``.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import re
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from .errors import ScenarioError
+
+METRIC_NAMES = (
+    "convergence_time_s", "overshoot_percent", "steady_state_max_error_m", "rms_error_m",
+    "max_abs_u_V", "u_total_variation_V", "pressure_min_Pa", "pressure_max_Pa",
+    "wall_time_s", "realtime_factor",
+)
+MetricName = Literal[METRIC_NAMES]  # type: ignore[valid-type]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_default=True)
+
+
+def _finite(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        raise ValueError("must be a finite number")
+    return v
+
+
+class ParameterValue(_Strict):
+    """A parameter value with an explicit unit, e.g. ``{value: 7, unit: bar}``."""
+
+    value: float
+    unit: str
+
+    _fin = field_validator("value")(_finite)
+
+
+class PlantSpec(_Strict):
+    """The plant: ``builtin`` (the project's ElectroPneumaticPlant FMU, built on demand) or an FMU path."""
+
+    fmu: str = Field("builtin", description="'builtin' or a path to an .fmu (relative to the scenario file)")
+    parameters: dict[str, Union[float, ParameterValue]] = Field(
+        default_factory=dict,
+        description="FMU parameters by name. A bare number is in the FMU's declared unit; "
+                    "{value, unit} is converted to it.")
+
+    @field_validator("parameters")
+    @classmethod
+    def _finite_params(cls, v):
+        for k, x in v.items():
+            if isinstance(x, float) and not math.isfinite(x):
+                raise ValueError(f"parameter {k} must be a finite number")
+        return v
+
+
+class TimeSpec(_Strict):
+    start: float = Field(0.0, description="start time, s")
+    stop: float = Field(1.0, gt=0, description="stop time, s")
+    step: float = Field(0.001, gt=0, le=0.1, description="communication (sampling) step h, s")
+
+    @model_validator(mode="after")
+    def _order(self):
+        if self.stop <= self.start:
+            raise ValueError("stop must be greater than start")
+        n = (self.stop - self.start) / self.step
+        if abs(n - round(n)) > 1e-6 * max(1.0, n):
+            raise ValueError("(stop - start) must be a whole number of steps")
+        if round(n) > 10_000_000:
+            raise ValueError("too many steps (more than 1e7)")
+        return self
+
+
+class UncertaintyBounds(_Strict):
+    """Bounds of the eq. 30 uncertainties used to check the gain condition (20)."""
+
+    dT_K: float = Field(30.0, ge=0, description="|ΔT| bound, K")
+    dphi_rel: float = Field(0.2, ge=0, description="|Δφ| bound, relative to max |φ|")
+    dpsi_rel: float = Field(0.2, ge=0, description="|Δψ| bound, relative to ψ")
+    dM_rel: float = Field(1.25, ge=0, description="|ΔM| bound, relative to M (the paper's +125 %)")
+
+
+class ISMSettings(_Strict):
+    """Integral sliding mode controller (paper section IV-A)."""
+
+    tF: float = Field(0.2, gt=0, description="fixed convergence time, s")
+    Q: list[float] = Field([1.0, 1.0, 1.0], min_length=3, max_length=3,
+                           description="diagonal of the LQ weight Q (paper: identity)")
+    xi: float = Field(0.7, gt=0, description="damping ξ of the sliding polynomial")
+    omega_n: float = Field(190.0, gt=0, description="natural frequency ω_n of the sliding polynomial, rad/s")
+    alpha: float = Field(1e5, ge=0, description="gain α of the discontinuous part v1 = -α·sign(σ)")
+    bounds: UncertaintyBounds = Field(default_factory=UncertaintyBounds)
+
+    @field_validator("Q")
+    @classmethod
+    def _q_pos(cls, v):
+        if any(not (q > 0 and math.isfinite(q)) for q in v):
+            raise ValueError("Q entries must be finite and > 0")
+        return v
+
+
+class CFGains(_Strict):
+    K_y: float
+    K_v: float
+    K_a: float
+
+
+class CFSettings(_Strict):
+    """Classical state feedback u = K_y(y - y_d) + K_v·v + K_a·a (paper eq. 36)."""
+
+    overshoot_percent: float | None = Field(4.6, gt=0, lt=100,
+                                            description="overshoot the pole placement is designed for, %")
+    poles: list[list[float]] | None = Field(
+        None, description="explicit closed-loop poles as [re, im] pairs (overrides overshoot_percent)")
+    gains: CFGains | None = Field(None, description="explicit gains (overrides the design)")
+
+    @field_validator("poles")
+    @classmethod
+    def _poles(cls, v):
+        if v is None:
+            return v
+        if len(v) != 3 or any(len(p) != 2 for p in v):
+            raise ValueError("poles must be three [re, im] pairs")
+        if any(p[0] >= 0 for p in v):
+            raise ValueError("poles must have negative real parts")
+        return v
+
+
+class Criterion(_Strict):
+    min: float | None = None
+    max: float | None = None
+
+    @model_validator(mode="after")
+    def _some(self):
+        if self.min is None and self.max is None:
+            raise ValueError("a criterion needs min, max or both")
+        if self.min is not None and self.max is not None and self.min > self.max:
+            raise ValueError("min must not exceed max")
+        return self
+
+
+class ControllerSpec(_Strict):
+    """One controller to evaluate. Exactly one of ``ism`` or ``cf``."""
+
+    name: str = Field(..., min_length=1, max_length=40, pattern=r"^[A-Za-z0-9_.-]+$")
+    ism: ISMSettings | None = None
+    cf: CFSettings | None = None
+    criteria: dict[MetricName, Criterion] = Field(default_factory=dict,  # type: ignore[valid-type]
+                                                  description="acceptance bounds on metrics")
+    transport: Literal["unix", "tcp"] = "unix"
+    timeout_s: float = Field(5.0, gt=0, le=600, description="per-step reply timeout of the controller process")
+
+    @model_validator(mode="after")
+    def _one_kind(self):
+        kinds = [k for k in ("ism", "cf") if getattr(self, k) is not None]
+        if len(kinds) != 1:
+            raise ValueError("a controller needs exactly one of 'ism' or 'cf'")
+        return self
+
+    @property
+    def kind(self) -> str:
+        return "ism" if self.ism is not None else "cf"
+
+    @property
+    def settings(self) -> BaseModel:
+        return self.ism if self.ism is not None else self.cf
+
+
+class DesignModel(_Strict):
+    """The simplified model (eq. 29) the controllers are designed on. Unset fields take the plant's
+    documented defaults, not the scenario's plant parameters: a robustness test changes the plant and
+    keeps the controllers."""
+
+    M: float | None = Field(None, gt=0, description="moving mass, kg")
+    b_v: float | None = Field(None, ge=0, description="viscous friction, N·s/m")
+    K_spring: float | None = Field(None, ge=0, description="spring rate, N/m")
+    k: float = Field(1.2, gt=1.0, lt=1.4001, description="polytropic constant")
+    T: float | None = Field(None, gt=0, description="gas temperature, K")
+    p_supply: float | None = Field(None, gt=0, description="supply pressure the flow fit uses, Pa")
+    p_exhaust: float | None = Field(None, gt=0, description="exhaust pressure the flow fit uses, Pa")
+    V_dead: float | None = Field(None, ge=0, description="dead volume per chamber, m3")
+
+
+class _SignalBase(_Strict):
+    pass
+
+
+class ConstantSignal(_SignalBase):
+    type: Literal["constant"]
+    value: float
+
+
+class StepSignal(_SignalBase):
+    type: Literal["step"]
+    time: float
+    before: float = 0.0
+    after: float
+
+
+class RampSignal(_SignalBase):
+    type: Literal["ramp"]
+    start_time: float
+    duration: float = Field(..., gt=0)
+    start_value: float = 0.0
+    end_value: float
+
+
+class SineSignal(_SignalBase):
+    type: Literal["sine"]
+    amplitude: float
+    frequency_Hz: float = Field(..., gt=0)
+    offset: float = 0.0
+    phase_rad: float = 0.0
+
+
+class TableSignal(_SignalBase):
+    type: Literal["table"]
+    file: str = Field(..., description="CSV with a header; path relative to the scenario file")
+    time_column: str = "time"
+    column: str
+    interpolation: Literal["linear", "hold"] = "hold"
+
+
+Signal = Annotated[Union[ConstantSignal, StepSignal, RampSignal, SineSignal, TableSignal],
+                   Field(discriminator="type")]
+
+
+class OpenLoopSpec(_Strict):
+    """Drive the plant's inputs from signals instead of a controller."""
+
+    name: str = Field("open_loop", pattern=r"^[A-Za-z0-9_.-]+$")
+    u_P: Signal
+    u_N: Signal
+
+
+class MetricSettings(_Strict):
+    convergence_band_percent: float = Field(
+        2.0, gt=0, le=100, description="convergence band as % of |s(0)| (the usual 2 % settling band)")
+    convergence_band_m: float | None = Field(None, gt=0, description="absolute band, m (overrides the %)")
+    convergence_window_end: float | None = Field(
+        None, description="end of the interval over which |e| must stay in the band, s "
+                          "(default: the start of the first move of the reference, else the stop time)")
+    steady_state_windows: list[list[float]] = Field(
+        default_factory=list, description="[t0, t1] intervals for the steady-state max error, s "
+                                          "(default: from convergence_window_end minus 0.05 s to it)")
+
+    @field_validator("steady_state_windows")
+    @classmethod
+    def _windows(cls, v):
+        for i, w in enumerate(v):
+            if len(w) != 2 or not w[0] < w[1]:
+                raise ValueError(f"window [{i}] must be [t0, t1] with t0 < t1")
+        return v
+
+
+class RecordSpec(_Strict):
+    every: int = Field(1, ge=1, description="record one sample in every N steps")
+    mat: bool = Field(True, description="also write timeseries.mat (MATLAB)")
+    plots: bool = Field(True, description="write the paper-style figures")
+    extra_outputs: list[str] = Field(default_factory=list,
+                                     description="further FMU variables to record, by their FMU name")
+
+
+class Scenario(_Strict):
+    """One experiment."""
+
+    name: str = Field(..., pattern=r"^[A-Za-z0-9_.-]+$", description="used as the results folder name")
+    description: str = ""
+    plant: PlantSpec = Field(default_factory=PlantSpec)
+    time: TimeSpec = Field(default_factory=TimeSpec)
+    reference: Union[str, dict[str, Any]] = Field(
+        "paper", description="trajectory spec (see docs/controller.md) or the preset name 'paper'")
+    design_model: DesignModel = Field(default_factory=DesignModel)
+    controllers: list[ControllerSpec] = Field(default_factory=list)
+    open_loop: OpenLoopSpec | None = None
+    controller_delay_steps: int = Field(0, ge=0, le=1000,
+                                        description="extra samples between measurement and applied input")
+    seed: int = Field(0, ge=0)
+    metrics: MetricSettings = Field(default_factory=MetricSettings)
+    record: RecordSpec = Field(default_factory=RecordSpec)
+
+    @model_validator(mode="after")
+    def _runs(self):
+        if not self.controllers and self.open_loop is None:
+            raise ValueError("a scenario needs 'controllers' or 'open_loop'")
+        names = [c.name for c in self.controllers] + ([self.open_loop.name] if self.open_loop else [])
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"run names must be unique (repeated: {', '.join(sorted(dup))})")
+        return self
+
+
+# -- loading ---------------------------------------------------------------------------------------
+
+class _LineLoader(yaml.SafeLoader):
+    pass
+
+
+def _loc_to_path(loc) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _line_of(node, loc) -> int | None:
+    """Line (1-based) of the YAML node at pydantic location ``loc``, the deepest one that exists."""
+    line = node.start_mark.line + 1 if node is not None else None
+    for part in loc:
+        if isinstance(node, yaml.MappingNode) and isinstance(part, str):
+            nxt = None
+            for k, v in node.value:
+                if k.value == part:
+                    nxt = v
+                    line = k.start_mark.line + 1
+                    break
+            if nxt is None:
+                break
+            node = nxt
+        elif isinstance(node, yaml.SequenceNode) and isinstance(part, int):
+            if part >= len(node.value):
+                break
+            node = node.value[part]
+            line = node.start_mark.line + 1
+        else:
+            if not isinstance(part, str) or isinstance(node, yaml.ScalarNode):
+                break
+    return line
+
+
+def _clean_loc(loc) -> tuple:
+    """Drop pydantic's union/discriminator tags (e.g. 'float', 'ParameterValue', 'step')."""
+    out = []
+    for part in loc:
+        if isinstance(part, str) and (part in ("float", "int", "str", "dict[str,any]", "function-after")
+                                      or part[:1].isupper() or part.startswith(("function", "union"))):
+            continue
+        out.append(part)
+    return tuple(out)
+
+
+def parse_scenario(data: Any, source: str = "<scenario>", node=None, base_dir: Path | None = None) -> Scenario:
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{source}: a scenario must be a YAML mapping at the top level")
+    try:
+        sc = Scenario.model_validate(data)
+    except ValidationError as e:
+        err = e.errors()[0]
+        loc = _clean_loc(err["loc"])
+        # union errors repeat per branch; keep the most specific message
+        path = _loc_to_path(loc) or "(top level)"
+        line = _line_of(node, loc) if node is not None else None
+        where = f"{source}:{line}" if line else source
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown field"
+        if err["type"] == "union_tag_invalid" or err["type"] == "union_tag_not_found":
+            msg = err["msg"]
+        more = f" (and {len(e.errors()) - 1} more)" if len(e.errors()) > 1 else ""
+        raise ScenarioError(f"{where}: {path}: {msg}{more}") from None
+    _check_reference(sc, source, node)
+    sc._base_dir = base_dir or Path(".")  # type: ignore[attr-defined]
+    return sc
+
+
+def _check_reference(sc: Scenario, source: str, node) -> None:
+    from controller.trajectory import TrajectoryError, trajectory_from_spec
+
+    try:
+        trajectory_from_spec(sc.reference)
+    except TrajectoryError as e:
+        line = _line_of(node, ("reference",)) if node is not None else None
+        where = f"{source}:{line}" if line else source
+        text = str(e)
+        if not text.startswith("reference"):
+            text = f"reference: {text}"
+        raise ScenarioError(f"{where}: {text}") from None
+
+
+def load_yaml(path: Path):
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: file not found") from None
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot read: {e.strerror}") from None
+    try:
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        line = f":{mark.line + 1}" if mark is not None else ""
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise ScenarioError(f"{path}{line}: invalid YAML: {problem}") from None
+    return text, data, node
+
+
+def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:
+    """Load, override and validate a scenario file."""
+    path = Path(path)
+    text, data, node = load_yaml(path)
+    if overrides:
+        data = apply_overrides(data if isinstance(data, dict) else {}, overrides, str(path))
+    sc = parse_scenario(data, str(path), node, base_dir=path.parent)
+    sc._source = str(path)  # type: ignore[attr-defined]
+    sc._sha256 = scenario_hash(sc)  # type: ignore[attr-defined]
+    return sc
+
+
+def scenario_hash(sc: Scenario) -> str:
+    """sha256 of the validated scenario content (after overrides), independent of formatting."""
+    blob = json.dumps(sc.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+_KEY_RE = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
+
+
+def _split_key(key: str) -> list:
+    parts = []
+    for m in _KEY_RE.finditer(key):
+        parts.append(int(m.group(2)) if m.group(2) is not None else m.group(1))
+    return parts
+
+
+def apply_overrides(data: dict, overrides: list[str], source: str = "--set") -> dict:
+    """Apply ``KEY=VALUE`` overrides; KEY is a field path (``plant.parameters.M``,
+    ``controllers[1].ism.alpha`` or ``controllers.ISM.ism.alpha``); VALUE is parsed as YAML."""
+    data = copy.deepcopy(data)
+    for item in overrides:
+        if "=" not in item:
+            raise ScenarioError(f"--set {item}: expected KEY=VALUE")
+        key, raw = item.split("=", 1)
+        parts = _split_key(key.strip())
+        if not parts:
+            raise ScenarioError(f"--set {item}: empty key")
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            raise ScenarioError(f"--set {item}: value is not valid YAML") from None
+        cur: Any = data
+        for i, part in enumerate(parts):
+            last = i == len(parts) - 1
+            if isinstance(cur, list):
+                if isinstance(part, str):  # select a list item by its name
+                    match = [j for j, x in enumerate(cur) if isinstance(x, dict) and x.get("name") == part]
+                    if not match:
+                        raise ScenarioError(f"--set {key}: no entry named '{part}'")
+                    part = match[0]
+                if part >= len(cur):
+                    raise ScenarioError(f"--set {key}: index {part} out of range ({len(cur)} entries)")
+                if last:
+                    cur[part] = value
+                else:
+                    cur = cur[part]
+            elif isinstance(cur, dict):
+                if isinstance(part, int):
+                    raise ScenarioError(f"--set {key}: '{_loc_to_path(parts[:i])}' is not a list")
+                if last:
+                    cur[part] = value
+                else:
+                    if cur.get(part) is None:
+                        cur[part] = [] if isinstance(parts[i + 1], int) else {}
+                    cur = cur[part]
+            else:
+                raise ScenarioError(f"--set {key}: '{_loc_to_path(parts[:i])}' is not a mapping")
+    return data
+
+
+def json_schema() -> dict:
+    schema = Scenario.model_json_schema()
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    schema["title"] = "pneumatic-cosim scenario"
+    return schema

@@ -1,0 +1,59 @@
+"""Open-loop input signals: constants, steps, ramps, sines and CSV tables, as functions of time."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .errors import ScenarioError
+
+
+def make_signal(spec, base_dir: Path, where: str) -> Callable[[float], float]:
+    """A function t -> value (V) for one validated signal spec."""
+    kind = spec.type
+    if kind == "constant":
+        v = spec.value
+        return lambda t: v
+    if kind == "step":
+        t0, a, b = spec.time, spec.before, spec.after
+        return lambda t: b if t >= t0 - 1e-12 else a
+    if kind == "ramp":
+        t0, d, a, b = spec.start_time, spec.duration, spec.start_value, spec.end_value
+
+        def ramp(t):
+            if t <= t0:
+                return a
+            if t >= t0 + d:
+                return b
+            return a + (b - a) * (t - t0) / d
+        return ramp
+    if kind == "sine":
+        A, f, off, ph = spec.amplitude, spec.frequency_Hz, spec.offset, spec.phase_rad
+        return lambda t: off + A * math.sin(2 * math.pi * f * t + ph)
+    if kind == "table":
+        path = (base_dir / spec.file) if not Path(spec.file).is_absolute() else Path(spec.file)
+        try:
+            arr = np.genfromtxt(path, delimiter=",", names=True)
+        except (OSError, ValueError) as e:
+            raise ScenarioError(f"{where}.file: cannot read CSV table {path}: {e}") from None
+        names = arr.dtype.names or ()
+        for col in (spec.time_column, spec.column):
+            if col not in names:
+                raise ScenarioError(f"{where}: column '{col}' not in {path} (columns: {', '.join(names)})")
+        tt = np.asarray(arr[spec.time_column], float)
+        vv = np.asarray(arr[spec.column], float)
+        if tt.size < 1 or not np.all(np.isfinite(tt)) or not np.all(np.isfinite(vv)):
+            raise ScenarioError(f"{where}: table {path} is empty or has non-numeric values")
+        if np.any(np.diff(tt) <= 0):
+            raise ScenarioError(f"{where}: table {path}: time column must be strictly increasing")
+        if spec.interpolation == "linear":
+            return lambda t: float(np.interp(t, tt, vv))
+
+        def hold(t):
+            i = int(np.searchsorted(tt, t + 1e-12, side="right")) - 1
+            return float(vv[max(i, 0)])
+        return hold
+    raise ScenarioError(f"{where}: unknown signal type {kind}")

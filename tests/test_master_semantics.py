@@ -1,0 +1,77 @@
+"""The master's exchange semantics on a probe FMU whose answer is known by hand.
+
+The probe integrates u_P exactly: y(t_{k+1}) = y(t_k) + h * u_applied[k]. The in-process controller
+commands u_k = k (the step index), so with delay d the input applied on [t_k, t_k+1) is max(k - d, 0)
+for k >= d, and 0 V before; y(t_k) = h * sum_{j<k} applied[j].
+"""
+
+import numpy as np
+import pytest
+
+from _fixtures import isolated_cache, probe_fmu  # noqa: F401
+from cosim.master import run_one
+from cosim.recording import read_timeseries
+from cosim.scenario import parse_scenario
+
+
+class IndexController:
+    """Commands u_P = k = round(t / h), u_N = -k, in the master's process."""
+
+    def __init__(self, h):
+        self.h = h
+        self.output_names = ("u_P", "u_N", "k_seen")
+        self.pid = 0
+        self.seen = []
+
+    def step(self, t, meas):
+        k = round(t / self.h)
+        self.seen.append((t, meas.copy()))
+        return np.array([float(k), -float(k), float(k)])
+
+    def close(self):
+        pass
+
+
+def _scenario(fmu, delay, stop=0.01):
+    return parse_scenario({
+        "name": "probe", "plant": {"fmu": str(fmu)},
+        "time": {"start": 0.0, "stop": stop, "step": 0.001},
+        "controllers": [{"name": "idx", "cf": {}}],
+        "controller_delay_steps": delay,
+        "record": {"mat": False, "plots": False, "extra_outputs": ["u_seen"]},
+    }, "test")
+
+
+@pytest.mark.parametrize("delay", [0, 1])
+def test_zero_order_hold_and_delay(probe_fmu, tmp_path, delay):
+    sc = _scenario(probe_fmu, delay)
+    ctrl = IndexController(sc.time.step)
+    res = run_one(sc, "idx", lambda: ctrl, tmp_path, progress=False)
+    assert res.complete
+    d = read_timeseries(tmp_path / "probe" / "idx" / "timeseries.csv")
+    N = 10
+    k = np.arange(N + 1)
+    applied = np.where(k >= delay, k - delay, 0).astype(float)
+    # recorded input is the one applied on [t_k, t_k+1)
+    np.testing.assert_array_equal(d["u_P"], applied)
+    np.testing.assert_array_equal(d["u_N"], -applied)
+    # plant output at t_k integrates the inputs applied before t_k (by hand)
+    y_expected = 0.001 * np.concatenate([[0.0], np.cumsum(applied[:-1])])
+    np.testing.assert_allclose(d["y"], y_expected, rtol=0, atol=1e-15)
+    # the FMU saw, during step k, exactly the input recorded at k
+    np.testing.assert_array_equal(d["u_seen"][1:], applied[:-1])
+    # the controller is sampled at every t_k, with the plant output at t_k
+    assert [round(t * 1000) for t, _ in ctrl.seen] == list(range(N + 1))
+    np.testing.assert_allclose([m[0] for _, m in ctrl.seen], y_expected, atol=1e-15)
+    # the controller's own signals are recorded at t_k, before any delay
+    np.testing.assert_array_equal(d["k_seen"], k.astype(float))
+    np.testing.assert_allclose(d["time"], k * 0.001, atol=1e-15)
+
+
+def test_run_is_deterministic(probe_fmu, tmp_path):
+    sc = _scenario(probe_fmu, 0, stop=0.03)
+    run_one(sc, "idx", lambda: IndexController(0.001), tmp_path / "a", progress=False)
+    run_one(sc, "idx", lambda: IndexController(0.001), tmp_path / "b", progress=False)
+    a = (tmp_path / "a" / "probe" / "idx" / "timeseries.csv").read_bytes()
+    b = (tmp_path / "b" / "probe" / "idx" / "timeseries.csv").read_bytes()
+    assert a == b
