@@ -1,0 +1,245 @@
+"""Classical state feedback (CF, paper eq. 36) designed by Ackermann pole placement on the control
+model linearised at y = 0.
+
+Linearisation (eq. 29 at y = 0, v = 0, p_P = p_N = p0 with phi(p0) = 0, V_P = V_N = V0): with
+d = p_P - p_N,
+
+    d'  = c_phi d + b_d u - c_v v,   c_phi = k r T phi'(p0)/V0,
+                                     b_d = k r T [psi(p0,+) + psi(p0,-)]/V0,  c_v = 2 k p0 S/V0
+    a   = (S d - b_v v - K_r y)/M
+
+so x = [y, v, a] obeys exactly the 3rd-order model x' = A x + B u:
+
+    A = [[0, 1, 0], [0, 0, 1], [c_phi K_r/M, (c_phi b_v - S c_v - K_r)/M, c_phi - b_v/M]],
+    B = [0, 0, S b_d/M]
+
+Sign convention. With B > 0 (u > 0 fills chamber P and pushes y up), the paper's positive gains
+(K_y = 3119 V/m, K_v = 2.618 V/(m/s), K_a = 0.03125 V/(m/s^2)) give a stable loop only as a
+negative feedback, so eq. 36 is implemented as
+
+    u = -[K_y (y - y_d) + K_v (v - v_d*) + K_a (a - a_d*)]
+
+with K >= 0 for a stable loop, i.e. the paper's formula with the gains read as magnitudes of
+u_paper = -u. v_d*, a_d* are 0 with feedback="state" (the paper's eq. 36, default) and v_d, a_d with
+feedback="error" (tracking variant).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+
+from .model import ControlModel
+from .trajectory import trajectory_from_spec
+
+PAPER_GAINS = {"K_y": 3119.0, "K_v": 2.618, "K_a": 0.03125}
+
+CF_OUTPUTS = ("u_P", "u_N", "u", "e_y", "e_v", "e_a", "y_d", "v_d", "a_d")
+
+
+class CFDesignError(ValueError):
+    pass
+
+
+@dataclass
+class CFSettings:
+    """overshoot_percent: requested step overshoot of the closed loop (default 4.6 %);
+    omega_n rad/s of the dominant pair (default 200 rad/s, below the servodistributor's 246 rad/s
+    that the control model neglects, A10); pole_ratio: the real pole at -pole_ratio*omega_n (default 5);
+    poles: explicit closed-loop poles (3 numbers, or [re, im] pairs), overriding the rest;
+    gains: explicit {K_y, K_v, K_a} overriding the design (e.g. the paper's);
+    feedback: "state" (eq. 36, v and a) or "error" (v - v_d, a - a_d); u_limit: numerical guard, V."""
+    overshoot_percent: float = 4.6
+    omega_n: float = 200.0
+    pole_ratio: float = 5.0
+    poles: list | None = None
+    gains: dict | None = None
+    feedback: str = "state"
+    u_limit: float = 1000.0
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> "CFSettings":
+        d = dict(d or {})
+        extra = set(d) - set(cls.__dataclass_fields__)
+        if extra:
+            raise CFDesignError(f"settings: unknown CF key(s) {sorted(extra)}; known: {sorted(cls.__dataclass_fields__)}")
+        s = cls(**d)
+        if s.feedback not in ("state", "error"):
+            raise CFDesignError("settings.feedback must be 'state' or 'error'")
+        if not 0 < float(s.overshoot_percent) < 100:
+            raise CFDesignError("settings.overshoot_percent must be in (0, 100)")
+        return s
+
+
+def linearise(model: ControlModel):
+    """(A, B, info) of the 3rd-order linear model in x = [y, v, a] at y = 0 (module docstring)."""
+    m = model
+    p0 = m.equilibrium_pressure()
+    f = m.flow
+    dp = 1e-3 * f.p_scale
+    dphi = (f.phi_of(p0 + dp) - f.phi_of(p0 - dp)) / (2 * dp)
+    krT = m.k * m.r * m.T
+    c_phi = krT * dphi / m.V0
+    b_d = krT * (f.psi_of(p0, 1.0) + f.psi_of(p0, -1.0)) / m.V0
+    c_v = 2.0 * m.k * p0 * m.S / m.V0
+    A = np.array([[0.0, 1.0, 0.0],
+                  [0.0, 0.0, 1.0],
+                  [c_phi * m.K_r / m.M, (c_phi * m.b_v - m.S * c_v - m.K_r) / m.M, c_phi - m.b_v / m.M]])
+    B = np.array([0.0, 0.0, m.S * b_d / m.M])
+    return A, B, {"p0": p0, "c_phi": c_phi, "b_d": b_d, "c_v": c_v}
+
+
+def ackermann(A, B, poles) -> np.ndarray:
+    """K with eig(A - B K) = poles (Ackermann): K = [0 0 1] C^-1 phi(A), C = [B, AB, A^2 B]."""
+    A = np.asarray(A, float)
+    B = np.asarray(B, float).reshape(-1)
+    n = A.shape[0]
+    C = np.column_stack([np.linalg.matrix_power(A, i) @ B for i in range(n)])
+    coeffs = np.real(np.poly(poles))            # s^n + c1 s^(n-1) + ... + cn
+    phiA = sum(c * np.linalg.matrix_power(A, n - i) for i, c in enumerate(coeffs))
+    e = np.zeros(n)
+    e[-1] = 1.0
+    return np.linalg.solve(C.T, e) @ phiA        # e^T C^-1 phi(A)
+
+
+def step_overshoot(A, B, K, t_end=None, n=4000) -> float:
+    """Overshoot (% of the final value) of y for a unit step of y_d under u = -K_y (y - y_d) - K_v v
+    - K_a a, from the exact solution of the closed loop."""
+    K = np.asarray(K, float)
+    Acl = A - np.outer(B, K)
+    Br = B * K[0]
+    lam = np.linalg.eigvals(Acl)
+    if np.max(lam.real) >= 0:
+        return math.inf
+    if t_end is None:
+        t_end = 12.0 / np.min(np.abs(lam.real))
+    ts = np.linspace(0.0, t_end, n)
+    # x(t) = (I - e^{Acl t}) x_inf, x_inf = -Acl^-1 Br ; diagonalise (distinct poles)
+    x_inf = -np.linalg.solve(Acl, Br)
+    w, V = np.linalg.eig(Acl)
+    c = np.linalg.solve(V, x_inf)
+    y = x_inf[0] - np.real((V[0] * c) @ np.exp(np.outer(w, ts)))
+    return float(100.0 * (y.max() - x_inf[0]) / abs(x_inf[0]))
+
+
+def _poles(omega_n, zeta, ratio):
+    wd = omega_n * math.sqrt(max(1.0 - zeta * zeta, 0.0))
+    return np.array([complex(-zeta * omega_n, wd), complex(-zeta * omega_n, -wd), -ratio * omega_n])
+
+
+def _parse_poles(poles):
+    out = []
+    for p in poles:
+        if isinstance(p, (list, tuple)):
+            out.append(complex(float(p[0]), float(p[1])))
+        else:
+            out.append(complex(p))
+    if len(out) != 3:
+        raise CFDesignError("settings.poles must have 3 entries")
+    return np.array(out)
+
+
+def _pole_list(p):
+    return [[float(np.real(x)), float(np.imag(x))] for x in sorted(p, key=lambda z: (z.real, z.imag))]
+
+
+@dataclass
+class CFDesign:
+    K_y: float
+    K_v: float
+    K_a: float
+    poles: np.ndarray           # closed-loop poles achieved, 1/s
+    open_loop_poles: np.ndarray
+    zeta: float | None
+    omega_n: float | None
+    overshoot_percent: float    # step overshoot of the linear closed loop
+    A: np.ndarray
+    B: np.ndarray
+    linearisation: dict
+    feedback: str
+    paper_gains: dict = field(default_factory=lambda: dict(PAPER_GAINS))
+    paper_gains_poles: np.ndarray | None = None   # paper's gains on our linear model
+    paper_gains_overshoot_percent: float | None = None
+
+    @property
+    def gains(self):
+        return np.array([self.K_y, self.K_v, self.K_a])
+
+    def as_dict(self) -> dict:
+        return {
+            "K_y": self.K_y, "K_v": self.K_v, "K_a": self.K_a,
+            "poles": _pole_list(self.poles), "open_loop_poles": _pole_list(self.open_loop_poles),
+            "zeta": self.zeta, "omega_n": self.omega_n, "overshoot_percent": self.overshoot_percent,
+            "A": self.A.tolist(), "B": self.B.tolist(), "linearisation": self.linearisation,
+            "feedback": self.feedback, "sign_convention": "u = -(K_y (y - y_d) + K_v v + K_a a)",
+            "paper_gains": self.paper_gains,
+            "paper_gains_poles": None if self.paper_gains_poles is None else _pole_list(self.paper_gains_poles),
+            "paper_gains_overshoot_percent": self.paper_gains_overshoot_percent,
+        }
+
+
+def design_cf(model: ControlModel | dict, settings: dict | CFSettings | None = None) -> CFDesign:
+    """Ackermann design of eq. 36 on the linearised model. Default: a dominant pair at omega_n and a
+    real pole at -pole_ratio*omega_n, its damping tuned (bisection) so that the 3rd-order closed loop
+    has exactly `overshoot_percent` on a step of y_d."""
+    s = settings if isinstance(settings, CFSettings) else CFSettings.from_dict(settings)
+    if isinstance(model, dict):
+        model = ControlModel.from_dict(model)
+    A, B, lin = linearise(model)
+    if not B[2] > 0:
+        raise CFDesignError(f"linearised input gain B = {B[2]:.4g} is not > 0 (psi(p0) <= 0?)")
+    ol = np.linalg.eigvals(A)
+    zeta = omega_n = None
+    if s.gains is not None:
+        K = np.array([float(s.gains[k]) for k in ("K_y", "K_v", "K_a")])
+    elif s.poles is not None:
+        K = ackermann(A, B, _parse_poles(s.poles))
+    else:
+        omega_n = float(s.omega_n)
+        target = float(s.overshoot_percent)
+        lo, hi = 0.05, 0.999
+        if step_overshoot(A, B, ackermann(A, B, _poles(omega_n, hi, s.pole_ratio))) > target:
+            raise CFDesignError("requested overshoot unreachable with this pole_ratio (increase it)")
+        for _ in range(60):                       # overshoot decreases with zeta
+            mid = 0.5 * (lo + hi)
+            if step_overshoot(A, B, ackermann(A, B, _poles(omega_n, mid, s.pole_ratio))) > target:
+                lo = mid
+            else:
+                hi = mid
+        zeta = 0.5 * (lo + hi)
+        K = ackermann(A, B, _poles(omega_n, zeta, s.pole_ratio))
+    poles = np.linalg.eigvals(A - np.outer(B, K))
+    Kp = np.array([PAPER_GAINS[k] for k in ("K_y", "K_v", "K_a")])
+    return CFDesign(K_y=float(K[0]), K_v=float(K[1]), K_a=float(K[2]), poles=poles, open_loop_poles=ol,
+                    zeta=zeta, omega_n=omega_n, overshoot_percent=step_overshoot(A, B, K),
+                    A=A, B=B, linearisation={k: float(v) for k, v in lin.items()}, feedback=s.feedback,
+                    paper_gains_poles=np.linalg.eigvals(A - np.outer(B, Kp)),
+                    paper_gains_overshoot_percent=step_overshoot(A, B, Kp))
+
+
+class CFController:
+    """Sampled eq. 36. step(t, meas) -> tuple of CF_OUTPUTS."""
+
+    output_names = CF_OUTPUTS
+
+    def __init__(self, model, reference, settings: dict | CFSettings | None = None, h: float = 1e-3):
+        self.settings = settings if isinstance(settings, CFSettings) else CFSettings.from_dict(settings)
+        self.design = design_cf(model, self.settings)
+        self.traj = trajectory_from_spec(reference)
+        self.h = float(h)
+        self._K = (self.design.K_y, self.design.K_v, self.design.K_a)
+        self._err = self.settings.feedback == "error"
+
+    def step(self, t: float, meas):
+        y, v, a = float(meas[0]), float(meas[1]), float(meas[2])
+        y_d, v_d, a_d, _ = self.traj.eval(t)
+        e_y = y - y_d
+        e_v = v - v_d if self._err else v
+        e_a = a - a_d if self._err else a
+        K_y, K_v, K_a = self._K
+        u = -(K_y * e_y + K_v * e_v + K_a * e_a)                 # eq. 36, negative-feedback reading
+        lim = self.settings.u_limit
+        if not (-lim <= u <= lim):
+            u = lim if u > 0 else (-lim if u < 0 else 0.0)
+        return (u, -u, u, e_y, e_v, e_a, y_d, v_d, a_d)
