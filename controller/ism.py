@@ -316,34 +316,42 @@ class ISMController:
         else:
             self.delta = sla.expm(self.lq.A_m * (t - self.t0)) @ self.delta0
 
-    def step(self, t: float, meas):
-        y, v, a, p_P, p_N = float(meas[0]), float(meas[1]), float(meas[2]), float(meas[3]), float(meas[4])
-        y_d, v_d, a_d, j_d = self.traj.eval(t)
-        s, s_dot, s_ddot = y - y_d, v - v_d, a - a_d
+    def sliding_law(self, t: float, s: float, s_dot: float, s_ddot: float):
+        """The ISM law on z = [s, s', s''] at sample time t: -> (sigma, v0, v1), eq. 14, 17, 35.
+        Advances zeta and delta from the previous sample (v0 of that sample held in between)."""
         if self.t0 is None:
             self.t0 = t
             self.delta0 = self.lq.delta0((s, s_dot, s_ddot))
             self.delta = self.delta0
-            self.zeta = (-s, -s_dot, -s_ddot)                  # sigma(0) = 0
+            self.zeta = (-s, -s_dot, -s_ddot)                  # zeta(0) = -z(0) => sigma(0) = 0
         elif t != self.t_prev:
             self._advance(t)
         self.t_prev = t
         z1, z2, z3 = self.zeta
         sigma = s_ddot + z3 + self._lam2 * (s_dot + z2) + self._lam1 * (s + z1)   # eq. 14
         m = self._Mrow
-        v0 = -(m[0] * s + m[1] * s_dot + m[2] * s_ddot)                           # eq. 35
+        v0 = -(m[0] * s + m[1] * s_dot + m[2] * s_ddot)                           # eq. 35, -B^T M z
         if t - self.t0 <= self.settings.tF * (1 + 1e-12):
-            v0 += float(self.delta[2])
+            v0 += float(self.delta[2])                                            # + B^T delta(t)
         v1 = -self.settings.alpha * (1.0 if sigma > 0 else (-1.0 if sigma < 0 else 0.0))  # eq. 17
         self.v0_prev = v0
+        return sigma, v0, v1
+
+    def step(self, t: float, meas):
+        """meas = [y, v, a, p_P, p_N, ...] (SI) -> tuple aligned with ISM_OUTPUTS."""
+        y, v, a, p_P, p_N = float(meas[0]), float(meas[1]), float(meas[2]), float(meas[3]), float(meas[4])
+        y_d, v_d, a_d, j_d = self.traj.eval(t)
+        s, s_dot, s_ddot = y - y_d, v - v_d, a - a_d
+        sigma, v0, v1 = self.sliding_law(t, s, s_dot, s_ddot)
         vv = v0 + v1
         model = self.model
-        chi = model.chi(p_P, p_N, v, y, j_d)                                      # eq. 32
+        chi = model.chi(p_P, p_N, v, y, j_d)                                      # chi_nom, eq. 32
         w = -chi + vv
-        Gamma = model.Gamma(p_P, p_N, y, 1.0 if w >= 0 else -1.0)  # Gamma_nom > 0 => sign u = sign w
+        # Gamma_nom > 0 => sign(u) = sign(-chi_nom + v): the law is explicit (paper IV-A)
+        Gamma = model.Gamma(p_P, p_N, y, 1.0 if w >= 0 else -1.0)
         if not Gamma > self._Gamma_floor:
             Gamma = self._Gamma_floor
-        u = w / Gamma
+        u = w / Gamma                                                              # u = Gamma^-1 (-chi + v)
         lim = self.settings.u_limit
         if not (-lim <= u <= lim):
             u = lim if u > 0 else (-lim if u < 0 else 0.0)   # also maps NaN to 0
