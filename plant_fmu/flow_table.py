@@ -1,0 +1,247 @@
+"""Static part of the servodistributors: the 2-D flow table and its C1 interpolation.
+
+The table (``data/valve_flow_table.csv``, layout documented in ``make_flow_table.py``) gives the
+mass flow through each passage of a three-way valve as ``qm(u_eff, ratio)`` at a reference upstream
+state (p_ref, T_ref), with ``ratio = p_down / p_up``. The plant scales it with the ISO 6358 law
+``qm = qm_table * (p_up / p_ref) * sqrt(T_ref / T_up)``.
+
+Interpolation is the tensor product of 1-D cubic Hermite interpolation with three-point
+(non-uniform) finite-difference slopes: the result is C1 in both variables, passes through every
+table value and needs only the 4x4 neighbourhood of a point. Outside the u range the table is
+clamped (the spool cannot open further).
+
+``chamber_flow_grid`` is the public helper the controller's model fit uses.
+"""
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+TABLE_PATH = Path(__file__).parent / "data" / "valve_flow_table.csv"
+
+
+class FlowTable:
+    """The loaded table: grids ``u`` [V], ``ratio`` [-], flows ``qm_S``, ``qm_E`` [kg/s] (nu, nr),
+    and ``coef``, the interpolant's node data."""
+
+    def __init__(self, u, ratio, qm_S, qm_E, p_ref, T_ref):
+        self.u = np.ascontiguousarray(u, dtype=np.float64)
+        self.ratio = np.ascontiguousarray(ratio, dtype=np.float64)
+        self.qm_S = np.ascontiguousarray(qm_S, dtype=np.float64)
+        self.qm_E = np.ascontiguousarray(qm_E, dtype=np.float64)
+        self.p_ref = float(p_ref)
+        self.T_ref = float(T_ref)
+        #: (2, 4, nu, nr) Hermite node data of passage S (index 0) and E (index 1)
+        self.coef = np.ascontiguousarray(np.stack([
+            hermite_coefficients(self.u, self.ratio, self.qm_S),
+            hermite_coefficients(self.u, self.ratio, self.qm_E)]))
+
+    @classmethod
+    def load(cls, path: Path | str = TABLE_PATH) -> "FlowTable":
+        path = Path(path)
+        meta = {}
+        with path.open() as fh:
+            for line in fh:
+                if not line.startswith("#"):
+                    break
+                m = re.match(r"#\s*(p_ref_Pa|T_ref_K)\s*=\s*(\S+)\s*$", line)
+                if m:
+                    meta[m.group(1)] = float(m.group(2))
+        data = np.loadtxt(path, delimiter=",", skiprows=_header_rows(path), ndmin=2,
+                          usecols=(0, 1, 2, 3), dtype=np.float64)
+        u = np.unique(data[:, 0])
+        ratio = np.unique(data[:, 1])
+        nu, nr = len(u), len(ratio)
+        if data.shape[0] != nu * nr:
+            raise ValueError(f"{path}: rows do not form a full {nu} x {nr} grid")
+        order = np.lexsort((data[:, 1], data[:, 0]))
+        data = data[order]
+        qm_S = data[:, 2].reshape(nu, nr)
+        qm_E = data[:, 3].reshape(nu, nr)
+        if ratio[0] != 0.0 or ratio[-1] != 1.0:
+            raise ValueError(f"{path}: the ratio grid must span [0, 1]")
+        if np.any(qm_S[:, -1] != 0.0) or np.any(qm_E[:, -1] != 0.0):
+            raise ValueError(f"{path}: qm must be 0 at ratio = 1")
+        return cls(u, ratio, qm_S, qm_E, meta.get("p_ref_Pa", 7.0e5), meta.get("T_ref_K", 293.15))
+
+
+def _header_rows(path: Path) -> int:
+    n = 0
+    with path.open() as fh:
+        for line in fh:
+            if line.startswith("#"):
+                n += 1
+                continue
+            return n + 1  # the column-name line
+    return n
+
+
+_TABLE: FlowTable | None = None
+
+
+def default_table() -> FlowTable:
+    """The package's table, loaded once."""
+    global _TABLE
+    if _TABLE is None:
+        _TABLE = FlowTable.load()
+    return _TABLE
+
+
+# ----------------------------------------------------------------------------------------------
+# C1 interpolation
+#
+# Node data for a bicubic Hermite patch per cell: value F, slopes F_u, F_r and cross slope F_ur,
+# all from three-point (non-uniform) finite differences, one-sided at the edges. The patch is the
+# tensor product of 1-D cubic Hermite interpolation, so the interpolant is C1 and passes through
+# the table values.
+
+def _fd_slopes(x: np.ndarray, f: np.ndarray, axis: int) -> np.ndarray:
+    """Three-point finite-difference derivative of f along axis on the non-uniform grid x."""
+    f = np.moveaxis(np.asarray(f, dtype=np.float64), axis, 0)
+    d = np.empty_like(f)
+    h = np.diff(x)
+    delta = np.diff(f, axis=0) / h.reshape((-1,) + (1,) * (f.ndim - 1))
+    h0 = h[:-1].reshape((-1,) + (1,) * (f.ndim - 1))
+    h1 = h[1:].reshape((-1,) + (1,) * (f.ndim - 1))
+    d[1:-1] = (h1 * delta[:-1] + h0 * delta[1:]) / (h0 + h1)
+    d[0] = delta[0]
+    d[-1] = delta[-1]
+    return np.moveaxis(d, 0, axis)
+
+
+def hermite_coefficients(u: np.ndarray, ratio: np.ndarray, qm: np.ndarray) -> np.ndarray:
+    """(4, nu, nr) node data [F, F_u, F_r, F_ur] of the C1 interpolant of qm(u, ratio)."""
+    F_u = _fd_slopes(u, qm, 0)
+    F_r = _fd_slopes(ratio, qm, 1)
+    F_ur = _fd_slopes(u, F_r, 0)
+    return np.ascontiguousarray(np.stack([qm, F_u, F_r, F_ur]))
+
+
+@njit(cache=True, inline="always")
+def _cell(grid, x):
+    """Index i of the cell [grid[i], grid[i+1]] holding x (x already clamped)."""
+    n = grid.shape[0]
+    i = np.searchsorted(grid, x, side="right") - 1
+    if i < 0:
+        i = 0
+    elif i > n - 2:
+        i = n - 2
+    return i
+
+
+@njit(cache=True)
+def interp2(ug, rg, coef, k, u, r):
+    """C1 interpolation of table k (coef[k] = (4, nu, nr) Hermite node data) at (u, r).
+
+    u and r are clamped to the grid."""
+    nu = ug.shape[0]
+    nr = rg.shape[0]
+    if u < ug[0]:
+        u = ug[0]
+    elif u > ug[nu - 1]:
+        u = ug[nu - 1]
+    if r < rg[0]:
+        r = rg[0]
+    elif r > rg[nr - 1]:
+        r = rg[nr - 1]
+    i = _cell(ug, u)
+    j = _cell(rg, r)
+    hu = ug[i + 1] - ug[i]
+    hr = rg[j + 1] - rg[j]
+    t = (u - ug[i]) / hu
+    s = (r - rg[j]) / hr
+    t2 = t * t
+    s2 = s * s
+    # cubic Hermite basis: values (a0, a1) and scaled slopes (b0, b1) in u; same in r (c, d)
+    a1 = t2 * (3.0 - 2.0 * t)
+    a0 = 1.0 - a1
+    b0 = hu * t * (1.0 - t) * (1.0 - t)
+    b1 = hu * t2 * (t - 1.0)
+    c1 = s2 * (3.0 - 2.0 * s)
+    c0 = 1.0 - c1
+    d0 = hr * s * (1.0 - s) * (1.0 - s)
+    d1 = hr * s2 * (s - 1.0)
+    F = coef[k, 0]
+    Fu = coef[k, 1]
+    Fr = coef[k, 2]
+    Fur = coef[k, 3]
+    return (a0 * (c0 * F[i, j] + c1 * F[i, j + 1] + d0 * Fr[i, j] + d1 * Fr[i, j + 1])
+            + a1 * (c0 * F[i + 1, j] + c1 * F[i + 1, j + 1] + d0 * Fr[i + 1, j] + d1 * Fr[i + 1, j + 1])
+            + b0 * (c0 * Fu[i, j] + c1 * Fu[i, j + 1] + d0 * Fur[i, j] + d1 * Fur[i, j + 1])
+            + b1 * (c0 * Fu[i + 1, j] + c1 * Fu[i + 1, j + 1] + d0 * Fur[i + 1, j] + d1 * Fur[i + 1, j + 1]))
+
+
+@njit(cache=True)
+def valve_flows(u_eff, p, T, p_supply, p_exhaust, T_supply, ug, rg, coef, p_ref, T_ref):
+    """Mass flows [kg/s] of one three-way valve at spool position u_eff [V] on a chamber at (p, T).
+
+    Returns (qm_in, qm_out), both >= 0: qm_in enters the chamber at T_supply (supply, or air drawn
+    back from the exhaust), qm_out leaves it at the chamber temperature T. Each passage follows
+    qm = qm_table(u_eff, p_down/p_up) * (p_up/p_ref) * sqrt(T_ref/T_up); a reversed pressure
+    difference reverses the flow through that passage.
+    """
+    qm_in = 0.0
+    qm_out = 0.0
+    # passage S: supply <-> chamber
+    if p_supply >= p:
+        qm_in += interp2(ug, rg, coef, 0, u_eff, p / p_supply) * (p_supply / p_ref) * math.sqrt(T_ref / T_supply)
+    else:
+        qm_out += interp2(ug, rg, coef, 0, u_eff, p_supply / p) * (p / p_ref) * math.sqrt(T_ref / T)
+    # passage E: chamber <-> exhaust
+    if p >= p_exhaust:
+        qm_out += interp2(ug, rg, coef, 1, u_eff, p_exhaust / p) * (p / p_ref) * math.sqrt(T_ref / T)
+    else:
+        qm_in += interp2(ug, rg, coef, 1, u_eff, p / p_exhaust) * (p_exhaust / p_ref) * math.sqrt(T_ref / T_supply)
+    return qm_in, qm_out
+
+
+def net_flow(u_eff: float, p: float, T: float, p_supply: float, p_exhaust: float, T_supply: float,
+             table: FlowTable | None = None, flow_scale: float = 1.0) -> float:
+    """Net static mass flow [kg/s] into a chamber at (p [Pa], T [K]) for spool position u_eff [V]."""
+    t = table or default_table()
+    qi, qo = valve_flows(float(u_eff), float(p), float(T), float(p_supply), float(p_exhaust),
+                         float(T_supply), t.u, t.ratio, t.coef, t.p_ref, t.T_ref)
+    return flow_scale * (qi - qo)
+
+
+def null_equilibrium_pressure(p_supply: float, p_exhaust: float, T_supply: float,
+                              table: FlowTable | None = None) -> float:
+    """Chamber pressure [Pa] at which the null leakage flows balance (u_eff = 0, T = T_supply)."""
+    lo, hi = float(p_exhaust), float(p_supply)
+    f_lo = net_flow(0.0, lo, T_supply, p_supply, p_exhaust, T_supply, table)
+    f_hi = net_flow(0.0, hi, T_supply, p_supply, p_exhaust, T_supply, table)
+    if not (f_lo > 0.0 and f_hi < 0.0):
+        # the leakage does not bracket an equilibrium (e.g. a one-sided measured table)
+        return 0.5 * (lo + hi)
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid == lo or mid == hi:
+            break
+        if net_flow(0.0, mid, T_supply, p_supply, p_exhaust, T_supply, table) > 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def chamber_flow_grid(p_supply: float = 7.0e5, p_exhaust: float = 1.0e5, T_supply: float = 293.15,
+                      nu: int | None = None, n_p: int = 121):
+    """Static flow map of one servodistributor, as the plant computes it.
+
+    Returns ``(u, p, qm)``: u [V] shape (nu,), p [Pa] shape (n_p,) from p_exhaust to p_supply, and
+    qm [kg/s] shape (nu, n_p) = net mass flow INTO a chamber at pressure p (gas at T_supply) with the
+    spool at u (steady state, u_eff = u). Same table and interpolation as the plant. By default u is
+    the table's own u grid.
+    """
+    t = default_table()
+    u = t.u.copy() if nu is None else np.linspace(t.u[0], t.u[-1], int(nu))
+    p = np.linspace(float(p_exhaust), float(p_supply), int(n_p))
+    qm = np.empty((u.size, p.size))
+    for i, ui in enumerate(u):
+        for j, pj in enumerate(p):
+            qm[i, j] = net_flow(ui, pj, T_supply, p_supply, p_exhaust, T_supply, t)
+    return u, p, qm

@@ -1,0 +1,243 @@
+"""The complete plant's right-hand side and the jitted doStep integrator.
+
+State vector x (11 entries, SI):
+
+    0 u_eff_P [V]   spool position of servodistributor P      1 w_P [V/s]  its rate
+    2 u_eff_N [V]   spool position of servodistributor N      3 w_N [V/s]  its rate
+    4 p_P [Pa]  5 T_P [K]  6 p_N [Pa]  7 T_N [K]               chambers (eq. 23, 24)
+    8 y [m]     9 v [m/s]  10 z [m]                            carriage and LuGre bristle (eq. 25)
+
+``do_step`` advances x over one communication step h with fixed-step classical RK4 and at least
+``n_substeps`` sub-steps (more when the LuGre bristle equation is stiff at high speed), all in one
+jitted call with no allocation. The input voltages are held constant over the step (zero-order
+hold), so the right-hand side is smooth inside a step. The result depends only on (x, inputs, h,
+parameters), which makes FMU state restore bit-exact.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from . import parameters as P
+from .chamber import chamber_rhs, volumes, wall_area
+from .flow_table import valve_flows
+from .mechanics import acceleration, end_stop_force, lugre
+from .valve import saturate, spool_rhs
+
+N_STATES = 11
+IX_UP, IX_WP, IX_UN, IX_WN, IX_PP, IX_TP, IX_PN, IX_TN, IX_Y, IX_V, IX_Z = range(N_STATES)
+
+#: names of the entries of the ``out`` array written by ``do_step``/``outputs``
+OUTPUT_NAMES = ("y", "v", "a", "p_P", "p_N", "T_P", "T_N", "F_pneumatic", "F_friction",
+                "qm_P", "qm_N", "u_eff_P", "u_eff_N")
+N_OUT = len(OUTPUT_NAMES)
+
+
+@njit(cache=True)
+def rhs(x, u_sat_P, u_sat_N, prm, ug, rg, coef, p_ref, T_ref, dx, out):
+    """dx/dt of the complete plant at state x for saturated inputs (V). Writes dx and out."""
+    M = prm[P.I_M]
+    S = prm[P.I_S]
+    gamma = prm[P.I_gamma]
+    r = prm[P.I_r_gas]
+    T_r = prm[P.I_T_supply]
+    T_c = prm[P.I_T_wall]
+    lam = prm[P.I_lambda_wall]
+    p_s = prm[P.I_p_supply]
+    p_e = prm[P.I_p_exhaust]
+    k_q = prm[P.I_flow_scale]
+
+    u_eff_P = x[IX_UP]
+    u_eff_N = x[IX_UN]
+    p_P = x[IX_PP]
+    T_P = x[IX_TP]
+    p_N = x[IX_PN]
+    T_N = x[IX_TN]
+    y = x[IX_Y]
+    v = x[IX_V]
+    z = x[IX_Z]
+
+    # servodistributor dynamics (eq. 22)
+    dx[IX_UP], dx[IX_WP] = spool_rhs(u_eff_P, x[IX_WP], u_sat_P, prm[P.I_omega_valve], prm[P.I_zeta_valve])
+    dx[IX_UN], dx[IX_WN] = spool_rhs(u_eff_N, x[IX_WN], u_sat_N, prm[P.I_omega_valve], prm[P.I_zeta_valve])
+
+    # static valve part: flow table
+    qin_P, qout_P = valve_flows(u_eff_P, p_P, T_P, p_s, p_e, T_r, ug, rg, coef, p_ref, T_ref)
+    qin_N, qout_N = valve_flows(u_eff_N, p_N, T_N, p_s, p_e, T_r, ug, rg, coef, p_ref, T_ref)
+    qin_P *= k_q
+    qout_P *= k_q
+    qin_N *= k_q
+    qout_N *= k_q
+
+    # chambers (eq. 23, 24)
+    V_P, V_N = volumes(y, S, prm[P.I_stroke], prm[P.I_V_dead])
+    dV_P = S * v
+    dV_N = -S * v
+    Sc_P = wall_area(V_P, S, prm[P.I_D_bore], prm[P.I_d_rod])
+    Sc_N = wall_area(V_N, S, prm[P.I_D_bore], prm[P.I_d_rod])
+    dx[IX_PP], dx[IX_TP] = chamber_rhs(p_P, T_P, V_P, dV_P, qin_P, qout_P, T_r, T_c, lam, Sc_P, r, gamma)
+    dx[IX_PN], dx[IX_TN] = chamber_rhs(p_N, T_N, V_N, dV_N, qin_N, qout_N, T_r, T_c, lam, Sc_N, r, gamma)
+
+    # mechanics (eq. 25)
+    F_pneumatic = S * (p_P - p_N)
+    F_f, dz = lugre(v, z, prm[P.I_F_static], prm[P.I_F_coulomb], prm[P.I_v_stribeck],
+                    prm[P.I_sigma0], prm[P.I_sigma1])
+    F_stop = end_stop_force(y, v, prm[P.I_stroke], prm[P.I_K_stop], prm[P.I_B_stop])
+    a = acceleration(F_pneumatic, F_f, v, y, F_stop, M, prm[P.I_b_v], prm[P.I_K_spring])
+    dx[IX_Y] = v
+    dx[IX_V] = a
+    dx[IX_Z] = dz
+
+    out[0] = y
+    out[1] = v
+    out[2] = a
+    out[3] = p_P
+    out[4] = p_N
+    out[5] = T_P
+    out[6] = T_N
+    out[7] = F_pneumatic
+    out[8] = F_f + prm[P.I_b_v] * v
+    out[9] = qin_P - qout_P
+    out[10] = qin_N - qout_N
+    out[11] = u_eff_P
+    out[12] = u_eff_N
+
+
+#: index, in the packed parameter array, of the derived flow-stiffness constant max|dqm/dp| [kg/(s.Pa)]
+I_DQDP = P.N_PARAMS
+N_PRM = P.N_PARAMS + 1
+
+
+@njit(cache=True)
+def n_substeps_for(x, h, prm):
+    """Number of RK4 sub-steps for a step of size h [s] from state x.
+
+    At least n_substeps; more when the estimated fastest rate lam [1/s] of the linearised plant
+    asks for it (h/n*lam <= 1.6, inside RK4's stability interval of 2.78). lam sums the LuGre
+    bristle rate sigma0*|v|/F_c, the bristle oscillation and damping, the laminar valve flow
+    against the chamber capacity, and the end-stop contact when near a stop.
+    """
+    n_min = int(prm[P.I_n_substeps])
+    M = prm[P.I_M]
+    sigma0 = prm[P.I_sigma0]
+    v = abs(x[IX_V])
+    F_low = prm[P.I_F_coulomb] if prm[P.I_F_coulomb] > 0.0 else prm[P.I_F_static]
+    lam = sigma0 * v / F_low + math.sqrt(sigma0 / M) + prm[P.I_sigma1] / M
+    # chamber filling through the laminar end of the table: gamma*r*T/V * dqm/dp
+    S = prm[P.I_S]
+    V_P, V_N = volumes(x[IX_Y], S, prm[P.I_stroke], prm[P.I_V_dead])
+    V_min = V_P if V_P < V_N else V_N
+    T_max = max(x[IX_TP], x[IX_TN], prm[P.I_T_supply])
+    lam += prm[P.I_gamma] * prm[P.I_r_gas] * T_max / V_min * prm[I_DQDP] * prm[P.I_flow_scale]
+    # end stops (contact now or reachable within the step)
+    y_lim = 0.5 * prm[P.I_stroke]
+    d = abs(x[IX_Y]) + v * h - y_lim
+    if d > 0.0:
+        lam += math.sqrt(prm[P.I_K_stop] / M) + prm[P.I_B_stop] * d / M
+    n = int(math.ceil(h * lam / 1.6))
+    return n if n > n_min else n_min
+
+
+@njit(cache=True)
+def do_step(x, u_P, u_N, h, prm, ug, rg, coef, p_ref, T_ref, work, out):
+    """Advance x in place over h [s] with inputs u_P, u_N [V] held; write outputs at t+h to out.
+
+    work: (6, N_STATES) scratch array. Returns the number of sub-steps taken.
+    """
+    u_max = prm[P.I_u_max]
+    us_P = saturate(u_P, u_max)
+    us_N = saturate(u_N, u_max)
+    n = n_substeps_for(x, h, prm)
+    dt = h / n
+    k1 = work[0]
+    k2 = work[1]
+    k3 = work[2]
+    k4 = work[3]
+    xt = work[4]
+    for _ in range(n):
+        rhs(x, us_P, us_N, prm, ug, rg, coef, p_ref, T_ref, k1, out)
+        for i in range(N_STATES):
+            xt[i] = x[i] + 0.5 * dt * k1[i]
+        rhs(xt, us_P, us_N, prm, ug, rg, coef, p_ref, T_ref, k2, out)
+        for i in range(N_STATES):
+            xt[i] = x[i] + 0.5 * dt * k2[i]
+        rhs(xt, us_P, us_N, prm, ug, rg, coef, p_ref, T_ref, k3, out)
+        for i in range(N_STATES):
+            xt[i] = x[i] + dt * k3[i]
+        rhs(xt, us_P, us_N, prm, ug, rg, coef, p_ref, T_ref, k4, out)
+        for i in range(N_STATES):
+            x[i] = x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    # outputs at the end of the step (same input held)
+    rhs(x, us_P, us_N, prm, ug, rg, coef, p_ref, T_ref, k1, out)
+    return n
+
+
+@njit(cache=True)
+def outputs(x, u_P, u_N, prm, ug, rg, coef, p_ref, T_ref, work, out):
+    """Write the outputs at state x with inputs u_P, u_N [V] to out (no time advance)."""
+    u_max = prm[P.I_u_max]
+    rhs(x, saturate(u_P, u_max), saturate(u_N, u_max), prm, ug, rg, coef, p_ref, T_ref,
+        work[0], out)
+
+
+class Plant:
+    """Pure-Python handle on the jitted plant (used by the FMU class, the tests and the bench).
+
+    ``Plant(values)`` validates the parameters (ParameterError on nonsense) and sets the initial
+    state: at rest at y0, spools at null, both chambers at the null-leakage equilibrium pressure
+    (or p_P0 / p_N0 when > 0) and at T_wall.
+    """
+
+    def __init__(self, values: dict | None = None, table=None):
+        from .flow_table import default_table, null_equilibrium_pressure
+
+        vals = P.defaults()
+        if values:
+            unknown = set(values) - set(vals)
+            if unknown:
+                raise KeyError(f"unknown plant parameter(s): {sorted(unknown)}")
+            vals.update({k: float(v) for k, v in values.items()})
+        P.validate(vals)
+        self.values = vals
+        self.table = table or default_table()
+        t = self.table
+        # packed parameters, plus the derived flow stiffness max|dqm/dp_down| = max|F_r| / p_ref
+        self.prm = np.append(P.pack(vals), np.abs(t.coef[:, 2]).max() / t.p_ref)
+        self.args = (self.prm, t.u, t.ratio, t.coef, t.p_ref, t.T_ref)
+        p_eq = null_equilibrium_pressure(vals["p_supply"], vals["p_exhaust"], vals["T_supply"], t)
+        x = np.zeros(N_STATES)
+        x[IX_PP] = vals["p_P0"] if vals["p_P0"] > 0.0 else p_eq
+        x[IX_PN] = vals["p_N0"] if vals["p_N0"] > 0.0 else p_eq
+        x[IX_TP] = vals["T_wall"]
+        x[IX_TN] = vals["T_wall"]
+        x[IX_Y] = vals["y0"]
+        self.p_eq = p_eq
+        self.x = x
+        self.work = np.zeros((6, N_STATES))
+        self.out = np.zeros(N_OUT)
+        self.u_P = 0.0
+        self.u_N = 0.0
+        outputs(self.x, 0.0, 0.0, *self.args, self.work, self.out)
+
+    def step(self, u_P: float, u_N: float, h: float) -> int:
+        self.u_P = float(u_P)
+        self.u_N = float(u_N)
+        return do_step(self.x, self.u_P, self.u_N, float(h), *self.args, self.work, self.out)
+
+    def derivatives(self, x, u_P: float, u_N: float):
+        """dx/dt at x (for reference solvers); inputs saturated as in the plant."""
+        dx = np.empty(N_STATES)
+        aux = np.empty(N_OUT)
+        u_max = self.values["u_max"]
+        rhs(np.ascontiguousarray(x, dtype=np.float64), _sat(u_P, u_max), _sat(u_N, u_max),
+            *self.args, dx, aux)
+        return dx
+
+    def output(self, name: str) -> float:
+        return float(self.out[OUTPUT_NAMES.index(name)])
+
+
+def _sat(u, u_max):
+    return float(min(max(u, -u_max), u_max))

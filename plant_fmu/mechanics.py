@@ -1,0 +1,53 @@
+"""Carriage mechanics (paper eq. 25): springs, viscous and LuGre friction, end stops.
+
+    dv/dt = (S*(p_P - p_N) - F_f - b_v*v - K_r*y + F_stop) / M                    (eq. 25)
+    dy/dt = v
+
+Friction F_f is the LuGre model (Canudas de Wit et al., 1995), which gives stiction, Coulomb and
+Stribeck effects, breakaway at F_static and no creep while stuck (under a constant force below
+F_static the bristle deflection settles and the carriage stops):
+
+    g(v)   = F_c + (F_s - F_c)*exp(-(v/v_s)^2)                 Stribeck curve [N]
+    dz/dt  = v - sigma0*|v|*z/g(v)                               bristle deflection [m]
+    F_f    = sigma0*z + sigma1*exp(-(v/v_s)^2)*dz/dt             [N]
+
+sigma1 fades with speed so that it damps pre-sliding without adding viscous friction in sliding.
+The end stops at +-stroke/2 are stiff Hunt-Crossley contacts, F = delta*(K_stop + B_stop*v_in),
+that only push.
+"""
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def lugre(v, z, F_static, F_coulomb, v_stribeck, sigma0, sigma1):
+    """(F_f [N], dz/dt [m/s]) of the LuGre friction model."""
+    e = math.exp(-(v / v_stribeck) ** 2)
+    g = F_coulomb + (F_static - F_coulomb) * e
+    dz = v - sigma0 * abs(v) * z / g
+    F_f = sigma0 * z + sigma1 * e * dz
+    return F_f, dz
+
+
+@njit(cache=True, inline="always")
+def end_stop_force(y, v, stroke, K_stop, B_stop):
+    """Contact force [N] of the end stops at +-stroke/2 (positive pushes towards +y)."""
+    y_lim = 0.5 * stroke
+    if y > y_lim:
+        d = y - y_lim
+        f = d * (K_stop + B_stop * v)
+        return -f if f > 0.0 else 0.0
+    if y < -y_lim:
+        d = -y_lim - y
+        f = d * (K_stop - B_stop * v)
+        return f if f > 0.0 else 0.0
+    return 0.0
+
+
+@njit(cache=True, inline="always")
+def acceleration(F_pneumatic, F_f, v, y, F_stop, M, b_v, K_spring):
+    """dv/dt [m/s2] (eq. 25)."""
+    return (F_pneumatic - F_f - b_v * v - K_spring * y + F_stop) / M
