@@ -43,7 +43,11 @@ class ISMSettings:
     """Tunables (SI): tF s; Q 3x3 (or a 3-list diagonal); xi; omega_n rad/s; alpha m/s^3;
     bounds: optional overrides of the eq. 20 quantities {C0, Km, KM, Delta, eta, u0M};
     uncertainty: eq. 30 bounds used to derive C0, Km, KM (see docs/controller.md);
-    u_limit V: numerical guard on |u| (far above the valve's +-10 V; saturation is the plant's)."""
+    u_limit V: numerical guard on |u| (far above the valve's +-10 V; saturation is the plant's);
+    v0_feedback: "ideal" (default) evaluates eq. 35 on the ideal state z0 = -zeta, which equals the
+    measured z on the sliding manifold; "measured" uses the measured z literally (see docs: under
+    1 kHz sampling the chattering of s'' then leaks into zeta through the slow LQ loop and the
+    reference of the sliding manifold drifts)."""
     tF: float = 0.2
     Q: list = field(default_factory=lambda: [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]])
     xi: float = 0.7
@@ -52,6 +56,7 @@ class ISMSettings:
     bounds: dict = field(default_factory=dict)
     uncertainty: dict = field(default_factory=dict)
     u_limit: float = 1000.0
+    v0_feedback: str = "ideal"
 
     @classmethod
     def from_dict(cls, d: dict | None) -> "ISMSettings":
@@ -67,9 +72,13 @@ class ISMSettings:
         if Q.shape != (3, 3) or not np.allclose(Q, Q.T) or np.min(np.linalg.eigvalsh(Q)) <= 0:
             raise ISMDesignError("settings.Q must be a symmetric positive definite 3x3 matrix (or a 3-list diagonal)")
         s.Q = Q.tolist()
-        for name in ("tF", "omega_n", "alpha", "xi", "u_limit"):
+        for name in ("tF", "omega_n", "xi", "u_limit"):
             if not float(getattr(s, name)) > 0:
                 raise ISMDesignError(f"settings.{name} must be > 0")
+        if s.v0_feedback not in ("ideal", "measured"):
+            raise ISMDesignError("settings.v0_feedback must be 'ideal' or 'measured'")
+        if not float(s.alpha) >= 0:
+            raise ISMDesignError("settings.alpha must be >= 0 (0 = finite-time LQ part only)")
         return s
 
 
@@ -267,12 +276,21 @@ def design_ism(model: ControlModel | dict | None = None, settings: dict | ISMSet
 
 
 # --------------------------------------------------------------------------- the discrete controller
+def _mean_exp(A, h):
+    """(1/h) int_0^h exp(A tau) dtau, by Van Loan: expm([[A, I], [0, 0]] h) = [[e^{Ah}, int], [0, I]]."""
+    n = A.shape[0]
+    C = np.zeros((2 * n, 2 * n))
+    C[:n, :n] = A
+    C[:n, n:] = np.eye(n)
+    return sla.expm(C * h)[:n, n:] / h
+
+
 class ISMController:
     """Sampled ISM law. `step(t, meas)` with meas = [y, v, a, p_P, p_N, T_P, T_N] (SI) returns the
     tuple of ISM_OUTPUTS. z(0), delta(0) and zeta(0) = -z(0) are taken at the first sample; its time
-    is the origin of the tF window. Between samples v0 is held (zero-order hold), and zeta and delta
-    are propagated exactly over the actual interval (closed-form for the triple integrator,
-    exp(A_m h) for delta)."""
+    is the origin of the tF window. v0 is the mean of the continuous law (eq. 35) over the coming
+    sample interval and is held (zero-order hold); zeta and delta are propagated exactly over the
+    actual interval (closed-form for the triple integrator, exp(A_m h) for delta)."""
 
     output_names = ISM_OUTPUTS
 
@@ -288,6 +306,19 @@ class ISMController:
         self.lq = finite_time_lq(st.Q, st.tF)
         self._Mrow = [float(c) for c in self.lq.M[2]]          # B^T M
         self._Phi_h = sla.expm(self.lq.A_m * self.h)
+        # Sample-averaged ideal control: over [t_k, t_k + h] the continuous law (eq. 35) applied to
+        # the nominal chain gives v0(t_k + tau) = c exp(Aug tau) [z_k; delta_k]; the controller
+        # holds its mean, r . [z_k; delta_k] with r = c (1/h) int_0^h exp(Aug tau) dtau. This makes
+        # the zero-order-hold error O(h^2) instead of O(h) (a plain sample of eq. 35 misses
+        # z(tF) = 0 by ~6 % of |z(0)| at h = 1 ms; the average by ~1e-4).
+        M = self.lq.M
+        BBt = B3 @ B3.T
+        A_cl = A3 - BBt @ M
+        Aug = np.block([[A_cl, BBt], [np.zeros((3, 3)), self.lq.A_m]])
+        c_pre = np.concatenate([-M[2], [0.0, 0.0, 1.0]])
+        self._r_pre = [float(x) for x in c_pre @ _mean_exp(Aug, self.h)]
+        self._r_post = [float(x) for x in -M[2] @ _mean_exp(A_cl, self.h)]
+        self._ideal = st.v0_feedback == "ideal"
         self._lam1 = st.omega_n ** 2
         self._lam2 = 2.0 * st.xi * st.omega_n
         self._Gamma_floor = 1e-6 * abs(self.model.Gamma(*(2 * [self.model.equilibrium_pressure()]), 0.0, 1.0))
@@ -329,10 +360,18 @@ class ISMController:
         self.t_prev = t
         z1, z2, z3 = self.zeta
         sigma = s_ddot + z3 + self._lam2 * (s_dot + z2) + self._lam1 * (s + z1)   # eq. 14
-        m = self._Mrow
-        v0 = -(m[0] * s + m[1] * s_dot + m[2] * s_ddot)                           # eq. 35, -B^T M z
-        if t - self.t0 <= self.settings.tF * (1 + 1e-12):
-            v0 += float(self.delta[2])                                            # + B^T delta(t)
+        tF = self.settings.tF
+        if self._ideal:                 # z0 = -zeta: the ideal trajectory that sigma = 0 enforces
+            x1, x2, x3 = -z1, -z2, -z3
+        else:                           # measured z, as eq. 35 is printed
+            x1, x2, x3 = s, s_dot, s_ddot
+        if t - self.t0 < tF - 1e-9 * tF:            # eq. 35, -B^T M z + B^T delta(t), sample-averaged
+            r = self._r_pre
+            d1, d2, d3 = self.delta
+            v0 = r[0] * x1 + r[1] * x2 + r[2] * x3 + r[3] * d1 + r[4] * d2 + r[5] * d3
+        else:                                       # t > tF: -B^T M z, sample-averaged
+            r = self._r_post
+            v0 = r[0] * x1 + r[1] * x2 + r[2] * x3
         v1 = -self.settings.alpha * (1.0 if sigma > 0 else (-1.0 if sigma < 0 else 0.0))  # eq. 17
         self.v0_prev = v0
         return sigma, v0, v1
