@@ -63,6 +63,8 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--out", default="results", metavar="DIR", help="results folder (default: results)")
     c.add_argument("--reference", metavar="DIR", help="also check the runs against stored reference "
                                                        "time series in DIR")
+    c.add_argument("--save-reference", metavar="DIR", help="store decimated time series of these runs in "
+                                                            "DIR as the new reference")
     c.add_argument("--quiet", action="store_true", help="no progress bars")
 
     v = sub.add_parser("validate", help="check a scenario file without running it")
@@ -203,7 +205,7 @@ def cmd_compare(args) -> int:
     from .compare import compare
 
     return compare(args.scenarios, args.overrides, Path(args.out), reference=args.reference,
-                   progress=not args.quiet)
+                   progress=not args.quiet, save_reference_dir=args.save_reference)
 
 
 _COMMANDS = {"run": cmd_run, "validate": cmd_validate, "design": cmd_design, "inspect": cmd_inspect,

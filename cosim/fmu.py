@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import math
 import os
 import shutil
 import stat
@@ -110,13 +111,14 @@ class FMUSlave:
     :meth:`read_outputs` (fills :attr:`outputs` in place), :meth:`write_inputs` and :meth:`do_step`.
     """
 
-    def __init__(self, path: str | Path, label: str = "plant"):
+    def __init__(self, path: str | Path, label: str = "plant", kind: str = "auto", rtol: float = 1e-6):
         self.path = Path(path)
         self.label = label
         self.unzipdir, self.sha256 = extract_fmu(self.path)
         self.md = read_description(self.unzipdir / "modelDescription.xml")
-        if self.md.coSimulation is None:
-            raise CosimError(f"{self.path}: FMU has no co-simulation interface (Model Exchange only)")
+        self.kind = choose_kind(self.md, kind, self.path)
+        self.rtol = rtol
+        self.iface = self.md.coSimulation if self.kind == "CoSimulation" else self.md.modelExchange
         self.fmi_version = self.md.fmiVersion
         self.guid = self.md.guid
         self.vars = variables_by_name(self.md)
@@ -129,19 +131,20 @@ class FMUSlave:
 
     # -- life cycle ---------------------------------------------------------------------------
     def instantiate(self) -> None:
-        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, \
+        from fmpy.fmi2 import FMU2Model, FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, \
             fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
-        from fmpy.fmi3 import FMU3Slave
+        from fmpy.fmi3 import FMU3Model, FMU3Slave
         from fmpy import calloc, free
 
-        ident = self.md.coSimulation.modelIdentifier
+        ident = self.iface.modelIdentifier
+        me = self.kind == "ModelExchange"
         self.last_call = "instantiate"
         if self.fmi_version.startswith("2"):
             lib = self.unzipdir / "binaries" / _platform_dir() / (ident + _shared_suffix())
             if not lib.is_file():
                 raise CosimError(f"{self.path}: no binary for this platform ({lib.relative_to(self.unzipdir)} missing)")
-            self._fmu = FMU2Slave(guid=self.guid, unzipDirectory=str(self.unzipdir),
-                                  modelIdentifier=ident, instanceName=self.label)
+            self._fmu = (FMU2Model if me else FMU2Slave)(guid=self.guid, unzipDirectory=str(self.unzipdir),
+                                                         modelIdentifier=ident, instanceName=self.label)
 
             def logger(env, name, status, category, message):
                 self._log(status, category, message)
@@ -159,10 +162,11 @@ class FMUSlave:
             self._guard("instantiate", lambda: self._fmu.instantiate(callbacks=cb, loggingOn=True))
             self._raw_get = self._fmu._functions["fmi2GetReal"]
             self._raw_set = self._fmu._functions["fmi2SetReal"]
-            self._raw_step = self._fmu._functions["fmi2DoStep"]
+            if not me:
+                self._raw_step = self._fmu._functions["fmi2DoStep"]
         elif self.fmi_version.startswith("3"):
-            self._fmu = FMU3Slave(guid=self.guid, unzipDirectory=str(self.unzipdir),
-                                  modelIdentifier=ident, instanceName=self.label)
+            self._fmu = (FMU3Model if me else FMU3Slave)(guid=self.guid, unzipDirectory=str(self.unzipdir),
+                                                         modelIdentifier=ident, instanceName=self.label)
 
             def log3(env, status, category, message):
                 self._log(status, category, message)
@@ -170,7 +174,8 @@ class FMUSlave:
             self._guard("instantiate", lambda: self._fmu.instantiate(loggingOn=True, logMessage=log3))
             self._raw_get = self._fmu._functions["fmi3GetFloat64"]
             self._raw_set = self._fmu._functions["fmi3SetFloat64"]
-            self._raw_step = self._fmu._functions["fmi3DoStep"]
+            if not me:
+                self._raw_step = self._fmu._functions["fmi3DoStep"]
             self._ev = ctypes.c_bool()
             self._term = ctypes.c_bool()
             self._early = ctypes.c_bool()
@@ -224,6 +229,8 @@ class FMUSlave:
             self._guard("fmi3EnterInitializationMode",
                         lambda: self._fmu.enterInitializationMode(startTime=start, stopTime=stop))
             self._guard("fmi3ExitInitializationMode", self._fmu.exitInitializationMode)
+        if self.kind == "ModelExchange":
+            self._me = MEIntegrator(self, start, stop)
 
     def close(self) -> None:
         """Terminate and free the instance; safe to call more than once, and after a fault."""
@@ -283,6 +290,9 @@ class FMUSlave:
 
     def do_step(self, t: float, h: float) -> None:
         self.time = t
+        if self.kind == "ModelExchange":
+            self._guard("integrate", lambda: self._me.advance(t, t + h))
+            return
         comp = self._fmu.component
         if self.fmi_version.startswith("2"):
             st = self._raw_step(comp, t, h, 1)
@@ -293,6 +303,83 @@ class FMUSlave:
             call = "fmi3DoStep"
         if st > 1:
             raise self._fault(call, f"status {_STATUS[st] if st < 6 else st}")
+
+
+def choose_kind(md, kind: str, path: Path) -> str:
+    """The FMI interface to use: 'CoSimulation' or 'ModelExchange' ('auto' prefers co-simulation)."""
+    have = [k for k, iface in (("CoSimulation", md.coSimulation), ("ModelExchange", md.modelExchange)) if iface]
+    if not have:
+        raise CosimError(f"{path}: the FMU declares neither co-simulation nor model exchange")
+    if kind == "auto":
+        return have[0]
+    if kind not in have:
+        raise CosimError(f"{path}: the FMU has no {kind} interface (it offers {', '.join(have)})")
+    return kind
+
+
+class MEIntegrator:
+    """Integrates a Model Exchange FMU between communication points with fmpy's CVode (BDF),
+    with time events, state events (event indicators) and step events handled as FMI prescribes.
+    Inputs are held constant over a communication step (zero-order hold), so each communication
+    point is an input discontinuity: the solver is re-initialised there."""
+
+    def __init__(self, slave: "FMUSlave", start: float, stop: float):
+        from fmpy.sundials import CVodeSolver
+
+        self.s = slave
+        self.fmu = slave._fmu
+        self.v2 = slave.fmi_version.startswith("2")
+        self.needs_completed = bool(getattr(slave.iface, "needsCompletedIntegratorStep", True)) if self.v2 \
+            else not bool(getattr(slave.iface, "completedIntegratorStepNotNeeded", False))
+        self.next_event = math.inf
+        self._event_update()
+        self.fmu.enterContinuousTimeMode()
+        md = slave.md
+
+        class _NoInput:
+            def apply(self, *a, **k):
+                pass
+
+        self.solver = CVodeSolver(
+            nx=md.numberOfContinuousStates, nz=md.numberOfEventIndicators,
+            get_x=self.fmu.getContinuousStates, set_x=self.fmu.setContinuousStates,
+            get_dx=self.fmu.getDerivatives if self.v2 else self.fmu.getContinuousStateDerivatives,
+            get_z=self.fmu.getEventIndicators, get_nominals=self.fmu.getNominalsOfContinuousStates,
+            set_time=self.fmu.setTime, input=_NoInput(), startTime=start,
+            maxStep=max(1e-6, (stop - start) / 50.0), relativeTolerance=slave.rtol, maxNumSteps=5000)
+        self.t = start
+
+    def _event_update(self):
+        needed, terminate = True, False
+        while needed and not terminate:
+            if self.v2:
+                needed, terminate, _, _, defined, t_next = self.fmu.newDiscreteStates()
+            else:
+                needed, terminate, _, _, defined, t_next = self.fmu.updateDiscreteStates()
+        self.next_event = t_next if defined else math.inf
+        if terminate:
+            raise CosimError("the FMU requested termination")
+
+    def advance(self, t: float, t_end: float) -> None:
+        self.fmu.setTime(t)
+        self.solver.reset(t)  # the inputs were just set: a discontinuity
+        time_now = t
+        while time_now < t_end - 1e-12 * max(1.0, abs(t_end)):
+            target = min(t_end, self.next_event)
+            state_event, _, time_now = self.solver.step(time_now, target)
+            self.fmu.setTime(time_now)
+            step_event = False
+            if self.needs_completed:
+                step_event, terminate = self.fmu.completedIntegratorStep()
+                if terminate:
+                    raise CosimError("the FMU requested termination")
+            time_event = abs(time_now - self.next_event) <= 1e-12 * max(1.0, abs(time_now))
+            if state_event or time_event or step_event:
+                self.fmu.enterEventMode()
+                self._event_update()
+                self.fmu.enterContinuousTimeMode()
+                self.solver.reset(time_now)
+        self.t = t_end
 
 
 def _platform_dir() -> str:

@@ -24,13 +24,10 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CosimError, SimulationFault
-from .fmu import FMUSlave
 from .recording import TimeseriesWriter, read_timeseries, sanitize, utc_now, versions, write_json_atomic
-from .units import conversion, parse_unit, unit_from_fmu
+from .units import parse_unit
 
-PLANT_INPUTS = ["u_P", "u_N"]
 MEASUREMENTS = ["y", "v", "a", "p_P", "p_N", "T_P", "T_N"]
-CANONICAL_OUTPUTS = ["y", "v", "a", "p_P", "p_N", "T_P", "T_N", "F_pneumatic", "F_friction", "qm_P", "qm_N"]
 
 # Physical range of each canonical output; a value outside (lo, hi), NaN or inf stops the run.
 PHYSICAL_RANGE = {
@@ -94,50 +91,11 @@ def plant_fmu_path(sc) -> Path:
     return p
 
 
-def parameter_values(slave: FMUSlave, params: dict, source: str) -> dict[str, float]:
-    """Scenario parameters converted to the FMU's declared units; all problems listed at once."""
-    problems, values = [], {}
-    for name, raw in params.items():
-        var = slave.vars.get(name)
-        if var is None:
-            problems.append(f"'{name}' is not a variable of the FMU")
-            continue
-        if var.causality not in ("parameter", "input") or var.type not in ("Real", "Float64"):
-            problems.append(f"'{name}' is not a real parameter (causality {var.causality}, type {var.type})")
-            continue
-        if isinstance(raw, (int, float)):
-            values[name] = float(raw)
-            continue
-        fmu_unit_name = var.unit or (var.declaredType.unit if var.declaredType is not None else None)
-        target = unit_from_fmu(slave.md, fmu_unit_name)
-        if target is None:
-            problems.append(f"'{name}': the FMU declares no unit, so {raw.value} {raw.unit} cannot be converted")
-            continue
-        try:
-            gain, bias = conversion(parse_unit(raw.unit), target, f"plant.parameters.{name}")
-        except CosimError as e:
-            problems.append(str(e))
-            continue
-        values[name] = gain * raw.value + bias
-    if problems:
-        raise CosimError(f"{source}: plant.parameters: " + "; ".join(problems))
-    return values
+def open_plant(sc, needs: list[str]):
+    """Load the plant FMU and check its mapping offers what the run needs (all problems at once)."""
+    from .binding import PlantBinding
 
-
-def open_plant(sc, needs: list[str]) -> tuple[FMUSlave, list[str], dict[str, float]]:
-    """Load the plant FMU and check it offers the inputs and the outputs a run needs."""
-    source = getattr(sc, "_source", "scenario")
-    slave = FMUSlave(plant_fmu_path(sc), label="plant")
-    missing = [n for n in PLANT_INPUTS if n not in slave.vars or slave.vars[n].causality != "input"]
-    missing += [n for n in needs if n not in slave.vars]
-    missing += [n for n in sc.record.extra_outputs if n not in slave.vars]
-    if missing:
-        raise CosimError(f"{slave.path.name}: the FMU lacks the signals {', '.join(missing)} "
-                         f"that this scenario needs")
-    outputs = [n for n in CANONICAL_OUTPUTS if n in slave.vars]
-    outputs += [n for n in sc.record.extra_outputs if n not in outputs]
-    params = parameter_values(slave, sc.plant.parameters, source)
-    return slave, outputs, params
+    return PlantBinding(sc, plant_fmu_path(sc), needs, extra=sc.record.extra_outputs)
 
 
 # -- the run ---------------------------------------------------------------------------------------
@@ -174,7 +132,9 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
     """Run the scenario ``sc`` with one controller; write results under out_root/<scenario>/<run>."""
     traj = _reference_fn(sc)
     closed_loop = run_name != (sc.open_loop.name if sc.open_loop else None)
-    slave, out_names, params = open_plant(sc, MEASUREMENTS if closed_loop else [])
+    plant = open_plant(sc, MEASUREMENTS if closed_loop else [])
+    slave = plant.slave
+    out_names = plant.output_names
     out_dir = Path(out_root) / sc.name / run_name
     t0, t_stop, h = sc.time.start, sc.time.stop, sc.time.step
     N = int(round((t_stop - t0) / h))
@@ -186,7 +146,9 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         "scenario": sc.name, "run": run_name, "scenario_file": getattr(sc, "_source", None),
         "scenario_sha256": getattr(sc, "_sha256", None), "seed": sc.seed,
         "fmu": {"path": str(slave.path), "sha256": slave.sha256, "guid": slave.guid,
-                "fmi_version": slave.fmi_version, "model_name": slave.md.modelName},
+                "fmi_version": slave.fmi_version, "model_name": slave.md.modelName,
+                "kind": getattr(slave, "kind", "CoSimulation"), "isolation": sc.plant.isolation,
+                "worker_pid": getattr(slave, "pid", None)},
         "step_size_s": h, "start_time_s": t0, "stop_time_s": t_stop,
         "controller_delay_steps": delay, "master_pid": os.getpid(), "controller_pid": None,
         "started_utc": utc_now(), "versions": versions(), "complete": False, "error": None,
@@ -197,11 +159,9 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
     interrupted = False
     try:
         np.random.seed(sc.seed)
-        slave.instantiate()
-        slave.set_parameters(params)
-        slave.initialize(t0, t_stop)
-        outputs = slave.resolve_outputs(out_names)
-        inputs = slave.resolve_inputs(PLANT_INPUTS)
+        plant.start(t0, t_stop, h)
+        outputs = plant.outputs
+        inputs = plant.inputs
         ctrl = make_controller()
         manifest["controller_pid"] = ctrl.pid
         meas_idx = np.array([out_names.index(n) for n in MEASUREMENTS]) if closed_loop else None
@@ -226,7 +186,7 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         for k in range(N + 1):
             t = t0 + k * h
             ta = perf()
-            slave.read_outputs()
+            plant.read_outputs()
             tb = perf()
             if not (np.all(outputs > lo) and np.all(outputs < hi)):
                 raise _range_fault(out_names, outputs, lo, hi, t)
@@ -249,7 +209,7 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
             else:
                 inputs[0] = inputs[1] = 0.0
             te = perf()
-            slave.write_inputs()
+            plant.write_inputs()
             tf = perf()
             if k % sc.record.every == 0 or k == N:
                 row = writer.next_row()
@@ -264,7 +224,7 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
                     row[5 + n_out:] = res[extra_idx]
             tg = perf()
             if k < N:
-                slave.do_step(t, h)
+                plant.do_step(t, h)
             th = perf()
             steps_done = k
             prof[0] += (tb - ta) + (tf - te) + (th - tg)
@@ -290,7 +250,7 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
                 ctrl.close()
             except Exception:
                 pass
-        slave.close()
+        plant.close()
         if writer is not None:
             writer.close()
     wall = time.perf_counter() - wall0

@@ -79,3 +79,29 @@ def run_figures(data: dict, out_dir: Path, title: str = "") -> list[Path]:
     return [fig_position(runs, out_dir / "fig3_position.png", title),
             fig_pressures(runs, out_dir / "fig4_pressures.png", title),
             fig_voltages(runs, out_dir / "fig5_voltages.png", title)]
+
+
+def fig_summary(rows: list[dict], path: Path) -> Path:
+    """Bar chart of the key metrics, one group per scenario, one bar per controller."""
+    import numpy as np
+
+    keys = [("convergence_time_s", "convergence [s]", 1.0), ("overshoot_percent", "overshoot [%]", 1.0),
+            ("steady_state_max_error_m", "steady-state max error [mm]", 1e3), ("rms_error_m", "RMS error [mm]", 1e3)]
+    scen = list(dict.fromkeys(r["scenario"] for r in rows))
+    ctrls = list(dict.fromkeys(r["controller"] for r in rows))
+    fig, axes = plt.subplots(1, len(keys), figsize=(13, 3.6))
+    width = 0.8 / max(1, len(ctrls))
+    for ax, (key, label, scale) in zip(axes, keys):
+        for j, c in enumerate(ctrls):
+            vals = []
+            for s in scen:
+                r = next((r for r in rows if r["scenario"] == s and r["controller"] == c), None)
+                v = r["metrics"].get(key) if r and r["metrics"] else None
+                vals.append(np.nan if v is None else v * scale)
+            ax.bar(np.arange(len(scen)) + j * width, vals, width, label=c, color=_COLORS[j % len(_COLORS)])
+        ax.set_xticks(np.arange(len(scen)) + width * (len(ctrls) - 1) / 2)
+        ax.set_xticklabels(scen, fontsize=8)
+        ax.set_title(label, fontsize=9)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    return _save(fig, path)

@@ -52,10 +52,55 @@ class ParameterValue(_Strict):
     _fin = field_validator("value")(_finite)
 
 
+class SignalMap(_Strict):
+    """Where a canonical signal comes from: an FMU variable (with its unit), a constant, or a
+    derivation. Exactly one of ``name``, ``constant`` or ``derive``."""
+
+    name: str | None = Field(None, description="the FMU variable")
+    unit: str | None = Field(None, description="its unit, when the FMU declares none (else checked against it)")
+    constant: float | None = Field(None, description="a constant value in SI units (e.g. T_P for an isothermal model)")
+    derive: Literal["differentiate", "force_balance"] | None = Field(
+        None, description="differentiate: v from y (or a from v) by a first-order filtered difference; "
+                          "force_balance: a = (S(p_P - p_N) - b_v v - K_spring y - F_friction) / M")
+    cutoff_Hz: float = Field(100.0, gt=0, description="filter cut-off of 'differentiate', Hz")
+    M: float | None = Field(None, gt=0, description="force_balance: moving mass, kg")
+    S: float = Field(2.916e-3, gt=0, description="force_balance: piston area, m2")
+    b_v: float = Field(0.0, ge=0, description="force_balance: viscous friction, N.s/m")
+    K_spring: float = Field(0.0, ge=0, description="force_balance: spring rate, N/m")
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        n = sum(x is not None for x in (self.name, self.constant, self.derive))
+        if n != 1:
+            raise ValueError("give exactly one of 'name', 'constant' or 'derive'")
+        if self.derive == "force_balance" and self.M is None:
+            raise ValueError("derive: force_balance needs M")
+        return self
+
+
+class ParameterMap(_Strict):
+    name: str = Field(..., description="the FMU parameter a canonical parameter maps onto")
+    unit: str | None = Field(None, description="its unit, when the FMU declares none")
+
+
 class PlantSpec(_Strict):
     """The plant: ``builtin`` (the project's ElectroPneumaticPlant FMU, built on demand) or an FMU path."""
 
     fmu: str = Field("builtin", description="'builtin' or a path to an .fmu (relative to the scenario file)")
+    kind: Literal["auto", "CoSimulation", "ModelExchange"] = Field(
+        "auto", description="FMI interface; 'auto' prefers co-simulation. Model Exchange FMUs are "
+                            "integrated by the master with CVode")
+    rtol: float = Field(1e-6, gt=0, lt=1, description="relative tolerance of CVode for Model Exchange")
+    isolation: Literal["none", "process"] = Field(
+        "none", description="'process' loads the FMU in a worker process, so a crash or hang in it "
+                            "ends only this run")
+    timeout_s: float = Field(30.0, gt=0, description="with isolation: process, the longest an FMI call may take")
+    signals: dict[str, SignalMap] = Field(
+        default_factory=dict, description="canonical signal -> FMU variable, constant or derivation "
+                                          "(unmapped canonical signals use their own names)")
+    parameter_map: dict[str, ParameterMap] = Field(
+        default_factory=dict, description="canonical parameter (e.g. M) -> FMU parameter; values given "
+                                          "under 'parameters' by canonical name are then SI")
     parameters: dict[str, Union[float, ParameterValue]] = Field(
         default_factory=dict,
         description="FMU parameters by name. A bare number is in the FMU's declared unit; "
@@ -282,6 +327,9 @@ class Scenario(_Strict):
 
     name: str = Field(..., pattern=r"^[A-Za-z0-9_.-]+$", description="used as the results folder name")
     description: str = ""
+    paper_case: Literal["nominal", "robustness_mass"] | None = Field(
+        None, description="the paper's case this scenario reproduces; its published figures are set "
+                          "beside ours in the comparison report")
     plant: PlantSpec = Field(default_factory=PlantSpec)
     time: TimeSpec = Field(default_factory=TimeSpec)
     reference: Union[str, dict[str, Any]] = Field(

@@ -1,0 +1,282 @@
+"""The plant as the master sees it: canonical signals in SI units, whatever the FMU calls them.
+
+A :class:`PlantBinding` wraps an FMU slave (in process, or isolated in a worker process) and maps
+the canonical signals of DESIGN.md onto the FMU's own variables, converting units with the FMU's
+declared unit definitions and the units written in the scenario's mapping. Signals an FMU lacks can
+be constants or derived (filtered differentiation, or the force balance), when the scenario says so.
+Every problem of a mapping is reported at once, before anything runs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CosimError
+from .fmu import FMUSlave
+from .units import Unit, conversion, parse_unit, unit_from_fmu
+
+CANONICAL_INPUTS = {"u_P": "V", "u_N": "V"}
+CANONICAL_OUTPUTS = {"y": "m", "v": "m/s", "a": "m/s2", "p_P": "Pa", "p_N": "Pa", "T_P": "K", "T_N": "K",
+                     "F_pneumatic": "N", "F_friction": "N", "qm_P": "kg/s", "qm_N": "kg/s"}
+# SI units of the built-in plant's parameters, for canonical parameter names mapped onto an FMU
+CANONICAL_PARAMETER_UNITS = {
+    "M": "kg", "p_supply": "Pa", "p_exhaust": "Pa", "T_supply": "K", "T_wall": "K", "K_spring": "N/m",
+    "b_v": "N.s/m", "F_static": "N", "F_coulomb": "N", "v_stribeck": "m/s", "lambda_wall": "W/(m2.K)",
+    "V_dead": "m3", "omega_valve": "rad/s", "zeta_valve": "1", "u_max": "V", "y0": "m"}
+
+
+def fmu_unit(slave, var) -> str | None:
+    return var.unit or (var.declaredType.unit if var.declaredType is not None else None)
+
+
+def _resolve_unit(slave, var, mapped_unit: str | None, where: str, problems: list) -> Unit | None:
+    """The unit of an FMU variable: its declared unit, else the mapping's; contradictions are errors."""
+    declared_name = fmu_unit(slave, var)
+    declared = unit_from_fmu(slave.md, declared_name) if declared_name else None
+    if declared_name and declared is None and not mapped_unit:
+        problems.append(f"{where}: the FMU declares unit '{declared_name}' for {var.name}, which has no "
+                        f"definition; give its unit in the mapping")
+        return None
+    if mapped_unit:
+        try:
+            mapped = parse_unit(mapped_unit)
+        except CosimError as e:
+            problems.append(f"{where}: {e}")
+            return None
+        if declared is not None:
+            if declared.exponents != mapped.exponents:
+                problems.append(f"{where}: unit '{mapped_unit}' in the mapping is incompatible with "
+                                f"'{declared_name}' that the FMU declares for {var.name}")
+                return None
+            if not (math.isclose(declared.factor, mapped.factor, rel_tol=1e-12)
+                    and math.isclose(declared.offset, mapped.offset, rel_tol=1e-12, abs_tol=1e-12)):
+                problems.append(f"{where}: the mapping says '{mapped_unit}' but the FMU declares "
+                                f"'{declared_name}' for {var.name}; remove or correct the mapping's unit")
+                return None
+        return mapped
+    return declared
+
+
+@dataclass
+class _Derived:
+    name: str
+    kind: str          # "constant" | "differentiate" | "force_balance"
+    spec: object
+    source: str = ""   # differentiate: the signal differentiated
+
+
+class PlantBinding:
+    """Canonical, SI view of a plant FMU: ``outputs`` (names ``output_names``) and ``inputs`` (u_P, u_N)."""
+
+    def __init__(self, sc, path: Path, needs: list[str], extra: list[str] | None = None):
+        p = sc.plant
+        self.source = getattr(sc, "_source", "scenario")
+        if p.isolation == "process":
+            from .isolation import ProcessSlave
+
+            if p.kind == "ModelExchange":
+                raise CosimError(f"{self.source}: plant.isolation: process supports co-simulation FMUs only")
+            self.slave = ProcessSlave(path, label="plant", timeout_s=p.timeout_s)
+        else:
+            self.slave = FMUSlave(path, label="plant", kind=p.kind, rtol=p.rtol)
+        try:
+            self._plan(sc, needs, extra or [])
+        except BaseException:
+            self.slave.close()
+            raise
+
+    # -- planning (all checks, once) -------------------------------------------------------------
+    def _plan(self, sc, needs, extra):
+        slave, maps, problems = self.slave, sc.plant.signals, []
+        unknown = [k for k in maps if k not in CANONICAL_OUTPUTS and k not in CANONICAL_INPUTS]
+        if unknown:
+            problems.append(f"plant.signals: {', '.join(unknown)} not canonical signals "
+                            f"(known: {', '.join(list(CANONICAL_INPUTS) + list(CANONICAL_OUTPUTS))})")
+        # inputs
+        self.in_fmu, in_gain, in_bias = [], [], []
+        for name, si in CANONICAL_INPUTS.items():
+            m = maps.get(name)
+            fmu_name = m.name if m is not None and m.name else name
+            var = slave.vars.get(fmu_name)
+            where = f"plant.signals.{name}"
+            if m is not None and m.name is None:
+                problems.append(f"{where}: an input must map onto an FMU variable ('name')")
+                continue
+            if var is None or var.causality != "input":
+                problems.append(f"{name} (FMU input '{fmu_name}' missing)")
+                continue
+            unit = _resolve_unit(slave, var, m.unit if m else None, where, problems)
+            g, b = self._gain(unit, si, where, var, problems)
+            self.in_fmu.append(fmu_name)
+            in_gain.append(g)
+            in_bias.append(b)
+        # outputs: direct, constant or derived
+        wanted = [n for n in CANONICAL_OUTPUTS if n in needs or n in maps or n in slave.vars]
+        self.output_names = list(wanted) + [e for e in extra if e not in wanted]
+        self.direct, self.derived = [], []
+        for name in wanted:
+            m = maps.get(name)
+            where = f"plant.signals.{name}"
+            if m is not None and m.constant is not None:
+                self.derived.append(_Derived(name, "constant", m))
+                continue
+            if m is not None and m.derive is not None:
+                src = {"v": "y", "a": "v"}.get(name) if m.derive == "differentiate" else ""
+                if m.derive == "differentiate" and src is None:
+                    problems.append(f"{where}: 'differentiate' derives v from y or a from v only")
+                    continue
+                self.derived.append(_Derived(name, m.derive, m, src))
+                continue
+            fmu_name = m.name if m is not None else name
+            var = slave.vars.get(fmu_name)
+            if var is None:
+                if name in needs or m is not None:
+                    problems.append(f"{name} (FMU variable '{fmu_name}' missing)" if m is not None
+                                    else f"{name}")
+                continue
+            unit = _resolve_unit(slave, var, m.unit if m else None, where, problems)
+            g, b = self._gain(unit, CANONICAL_OUTPUTS[name], where, var, problems)
+            self.direct.append((name, fmu_name, g, b))
+        for e in extra:
+            if e not in slave.vars:
+                problems.append(f"record.extra_outputs: '{e}' is not an FMU variable")
+            elif e not in wanted:
+                self.direct.append((e, e, 1.0, 0.0))
+        # dependencies of derivations
+        have = {d[0] for d in self.direct} | {d.name for d in self.derived}
+        for d in self.derived:
+            deps = [d.source] if d.kind == "differentiate" else (
+                ["p_P", "p_N", "v", "y"] if d.kind == "force_balance" else [])
+            lacking = [x for x in deps if x not in have]
+            if lacking:
+                problems.append(f"plant.signals.{d.name}: {d.kind} needs {', '.join(lacking)}")
+        self.output_names = [n for n in self.output_names if n in have]
+        lacking_needed = [n for n in needs if n not in have]
+        if problems or lacking_needed:
+            parts = [x for x in problems]
+            missing = [n for n in lacking_needed if not any(x.startswith(n) for x in problems)]
+            if missing:
+                parts.insert(0, f"the FMU lacks {', '.join(missing)}")
+            raise CosimError(f"{slave.path.name}: mapping problems ({len(parts)}): " + "; ".join(parts)
+                             + " — map them under plant.signals (name/unit, constant, or derive)")
+        self._in_gain, self._in_bias = np.array(in_gain), np.array(in_bias)
+        self.parameters = self._parameters(sc)
+
+    def _gain(self, unit, si_name, where, var, problems):
+        if unit is None:
+            return 1.0, 0.0
+        try:
+            return conversion(unit, parse_unit(si_name), f"{where} ({var.name})")
+        except CosimError as e:
+            problems.append(str(e))
+            return 1.0, 0.0
+
+    def _parameters(self, sc) -> dict[str, float]:
+        slave, pmap, problems, values = self.slave, sc.plant.parameter_map, [], {}
+        for name, raw in sc.plant.parameters.items():
+            target = pmap[name].name if name in pmap else name
+            var = slave.vars.get(target)
+            where = f"plant.parameters.{name}"
+            if var is None:
+                problems.append(f"'{target}' is not a variable of the FMU" + (
+                    "" if target == name else f" (parameter_map.{name})"))
+                continue
+            if var.causality not in ("parameter", "input") or var.type not in ("Real", "Float64"):
+                problems.append(f"'{target}' is not a real parameter (causality {var.causality}, type {var.type})")
+                continue
+            unit = _resolve_unit(slave, var, pmap[name].unit if name in pmap else None, where, problems)
+            if isinstance(raw, (int, float)):
+                if name in pmap and name in CANONICAL_PARAMETER_UNITS and unit is not None:
+                    try:  # a canonical parameter is given in SI
+                        g, b = conversion(parse_unit(CANONICAL_PARAMETER_UNITS[name]), unit, where)
+                    except CosimError as e:
+                        problems.append(str(e))
+                        continue
+                    values[target] = g * raw + b
+                else:
+                    values[target] = float(raw)
+                continue
+            if unit is None:
+                problems.append(f"'{name}': the FMU declares no unit for {target}, so {raw.value} "
+                                f"{raw.unit} cannot be converted")
+                continue
+            try:
+                g, b = conversion(parse_unit(raw.unit), unit, where)
+            except CosimError as e:
+                problems.append(str(e))
+                continue
+            values[target] = g * raw.value + b
+        if problems:
+            raise CosimError(f"{self.source}: plant.parameters: " + "; ".join(problems))
+        return values
+
+    # -- running ---------------------------------------------------------------------------------
+    def start(self, t0: float, t_stop: float, h: float) -> None:
+        s = self.slave
+        s.instantiate()
+        s.set_parameters(self.parameters)
+        s.initialize(t0, t_stop)
+        raw = s.resolve_outputs([d[1] for d in self.direct])
+        self._raw_in = s.resolve_inputs(self.in_fmu)
+        self.inputs = np.zeros(len(self.in_fmu))
+        identity_in = np.all(self._in_gain == 1.0) and np.all(self._in_bias == 0.0)
+        if identity_in:
+            self.inputs = self._raw_in
+        self._identity_in = identity_in
+        order = {n: i for i, n in enumerate(self.output_names)}
+        self._dst = np.array([order[d[0]] for d in self.direct], dtype=int)
+        self._g = np.array([d[2] for d in self.direct])
+        self._b = np.array([d[3] for d in self.direct])
+        self._identity_out = (not self.derived and list(self._dst) == list(range(len(self.output_names)))
+                              and np.all(self._g == 1.0) and np.all(self._b == 0.0))
+        self.outputs = raw if self._identity_out else np.zeros(len(self.output_names))
+        self._raw = raw
+        self._h = h
+        self._prev = {}
+        self._filt = {}
+        self._order = order
+        self._first = True
+
+    def read_outputs(self) -> np.ndarray:
+        self.slave.read_outputs()
+        if self._identity_out:
+            return self.outputs
+        out = self.outputs
+        out[self._dst] = self._g * self._raw + self._b
+        for d in self.derived:
+            i = self._order[d.name]
+            if d.kind == "constant":
+                out[i] = d.spec.constant
+            elif d.kind == "differentiate":
+                x = out[self._order[d.source]]
+                if self._first:
+                    self._filt[d.name] = 0.0
+                else:
+                    wc = 2 * math.pi * d.spec.cutoff_Hz * self._h
+                    raw_rate = (x - self._prev[d.name]) / self._h
+                    self._filt[d.name] += wc / (1.0 + wc) * (raw_rate - self._filt[d.name])
+                self._prev[d.name] = x
+                out[i] = self._filt[d.name]
+            else:  # force_balance, eq. 25 with the scenario's parameters
+                o, sp = self._order, d.spec
+                F_f = out[o["F_friction"]] if "F_friction" in o else 0.0
+                out[i] = (sp.S * (out[o["p_P"]] - out[o["p_N"]]) - sp.b_v * out[o["v"]]
+                          - sp.K_spring * out[o["y"]] - F_f) / sp.M
+        self._first = False
+        return out
+
+    def write_inputs(self) -> None:
+        if not self._identity_in:
+            np.multiply(self._in_gain, self.inputs, out=self._raw_in)
+            self._raw_in += self._in_bias
+        self.slave.write_inputs()
+
+    def do_step(self, t: float, h: float) -> None:
+        self.slave.do_step(t, h)
+
+    def close(self) -> None:
+        self.slave.close()

@@ -1,0 +1,225 @@
+"""Out-of-process FMU slaves (``isolation: process``): a vendor binary that crashes or hangs ends its
+own run with a clear message, and the master, the other runs and the results so far survive.
+
+The FMU's binary is loaded only in a worker process (``python -m cosim.isolation``); the master keeps
+the model description (read from XML, no binary code) and talks to the worker over a Unix socket pair.
+
+Wire format: every message is ``<u32 length><u8 kind><payload>``.
+
+- master -> worker: ``C`` a pickled (method, args) call; ``S`` one step: ``<dd>`` (t, h) followed by
+  the input values as float64.
+- worker -> master: ``R`` a pickled return value; ``O`` the output values (float64) after a step;
+  ``E`` a UTF-8 one-line error message.
+
+A step is one round trip: the inputs travel with the doStep request and the outputs at the new time
+come back with its reply, so ``read_outputs`` after ``do_step`` costs nothing.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import select
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CosimError, SimulationFault
+from .fmu import extract_fmu, read_description, variables_by_name
+
+_HDR = struct.Struct("<IB")
+_STEP = struct.Struct("<dd")
+
+
+def _send(sock, kind: bytes, payload: bytes) -> None:
+    sock.sendall(_HDR.pack(len(payload), kind[0]) + payload)
+
+
+def _recv_exact(sock, n: int, deadline: float | None) -> bytes:
+    buf = bytearray()
+    while len(buf) < n:
+        if deadline is not None:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError
+            r, _, _ = select.select([sock], [], [], left)
+            if not r:
+                raise TimeoutError
+        chunk = sock.recv(n - len(buf))
+        if not chunk:
+            raise EOFError
+        buf += chunk
+    return bytes(buf)
+
+
+def _recv(sock, deadline: float | None = None) -> tuple[bytes, bytes]:
+    n, kind = _HDR.unpack(_recv_exact(sock, _HDR.size, deadline))
+    return bytes([kind]), _recv_exact(sock, n, deadline)
+
+
+class ProcessSlave:
+    """The same interface as :class:`cosim.fmu.FMUSlave`, with the FMU in a worker process."""
+
+    def __init__(self, path: str | Path, label: str = "plant", timeout_s: float = 10.0):
+        self.path = Path(path)
+        self.label = label
+        self.timeout_s = timeout_s
+        self.unzipdir, self.sha256 = extract_fmu(self.path)
+        self.md = read_description(self.unzipdir / "modelDescription.xml")
+        self.fmi_version = self.md.fmiVersion
+        self.guid = self.md.guid
+        self.vars = variables_by_name(self.md)
+        self.time = 0.0
+        self.last_call = ""
+        self.log: list[str] = []
+        self._proc = None
+        parent, child = socket.socketpair()
+        self._sock = parent
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "cosim.isolation", str(child.fileno())], pass_fds=(child.fileno(),),
+            stdin=subprocess.DEVNULL)
+        child.close()
+        self.pid = self._proc.pid
+        self._call("open", str(self.path), label)
+
+    # -- plumbing ------------------------------------------------------------------------------
+    def _died(self, call: str) -> SimulationFault:
+        code = self._proc.wait(timeout=5) if self._proc else None
+        how = f"signal {signal.Signals(-code).name}" if code is not None and code < 0 else f"exit code {code}"
+        return SimulationFault(f"{self.label} ({self.path.name}): the isolated FMU process died ({how}) "
+                               f"during {call} at t={self.time:.6g} s", self.label, self.time)
+
+    def _hung(self, call: str) -> SimulationFault:
+        self._kill()
+        return SimulationFault(f"{self.label} ({self.path.name}): the isolated FMU did not answer {call} "
+                               f"within {self.timeout_s:g} s at t={self.time:.6g} s (process killed)",
+                               self.label, self.time)
+
+    def _exchange(self, kind: bytes, payload: bytes, call: str):
+        self.last_call = call
+        try:
+            _send(self._sock, kind, payload)
+            rkind, data = _recv(self._sock, time.monotonic() + self.timeout_s)
+        except (EOFError, BrokenPipeError, ConnectionResetError):
+            raise self._died(call) from None
+        except TimeoutError:
+            raise self._hung(call) from None
+        if rkind == b"E":
+            raise SimulationFault(data.decode("utf-8", "replace"), self.label, self.time)
+        return rkind, data
+
+    def _call(self, method: str, *args):
+        _, data = self._exchange(b"C", pickle.dumps((method, args)), method)
+        return pickle.loads(data)
+
+    def _kill(self) -> None:
+        if self._proc is not None and self._proc.poll() is None:
+            self._proc.kill()
+            self._proc.wait(timeout=5)
+
+    # -- FMUSlave interface ---------------------------------------------------------------------
+    def instantiate(self) -> None:
+        self._call("instantiate")
+
+    def set_parameters(self, values: dict[str, float]) -> None:
+        self._call("set_parameters", values)
+
+    def initialize(self, start: float, stop: float) -> None:
+        self.time = start
+        self._call("initialize", start, stop)
+
+    def resolve_outputs(self, names):
+        self.outputs = np.zeros(len(names))
+        self._call("resolve_outputs", list(names))
+        self.outputs[:] = self._call("read_outputs")
+        return self.outputs
+
+    def resolve_inputs(self, names):
+        self.inputs = np.zeros(len(names))
+        self._call("resolve_inputs", list(names))
+        return self.inputs
+
+    def read_outputs(self):
+        return self.outputs
+
+    def write_inputs(self) -> None:
+        pass  # sent with the next do_step
+
+    def do_step(self, t: float, h: float) -> None:
+        self.time = t
+        call = "fmi2DoStep" if self.fmi_version.startswith("2") else "fmi3DoStep"
+        _, data = self._exchange(b"S", _STEP.pack(t, h) + self.inputs.tobytes(), call)
+        self.outputs[:] = np.frombuffer(data, dtype=np.float64)
+
+    def close(self) -> None:
+        if self._proc is None:
+            return
+        try:
+            if self._proc.poll() is None:
+                _send(self._sock, b"C", pickle.dumps(("close", ())))
+                try:
+                    _recv(self._sock, time.monotonic() + 2.0)
+                except (EOFError, TimeoutError, OSError):
+                    pass
+        except OSError:
+            pass
+        try:
+            self._proc.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            self._kill()
+        self._sock.close()
+        self._proc = None
+
+
+def _worker(fd: int) -> None:
+    from .fmu import FMUSlave
+
+    sock = socket.socket(fileno=fd)
+    slave = None
+    while True:
+        try:
+            kind, data = _recv(sock)
+        except (EOFError, OSError):
+            break  # the master is gone
+        try:
+            if kind == b"S":
+                t, h = _STEP.unpack_from(data)
+                slave.inputs[:] = np.frombuffer(data, dtype=np.float64, offset=_STEP.size)
+                slave.write_inputs()
+                slave.do_step(t, h)
+                slave.read_outputs()
+                _send(sock, b"O", slave.outputs.tobytes())
+                continue
+            method, args = pickle.loads(data)
+            if method == "open":
+                slave = FMUSlave(*args)
+                result = None
+            elif method == "close":
+                if slave is not None:
+                    slave.close()
+                _send(sock, b"R", pickle.dumps(None))
+                break
+            elif method == "read_outputs":
+                result = slave.read_outputs().tolist()
+            elif method in ("resolve_outputs", "resolve_inputs"):
+                getattr(slave, method)(*args)
+                result = None
+            else:
+                result = getattr(slave, method)(*args)
+            _send(sock, b"R", pickle.dumps(result))
+        except (CosimError, Exception) as e:  # report, keep serving; the master decides
+            _send(sock, b"E", " ".join(str(e).split()).encode())
+    if slave is not None:
+        slave.close()
+
+
+if __name__ == "__main__":
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the master handles Ctrl-C and closes us
+    _worker(int(sys.argv[1]))
+    os._exit(0)

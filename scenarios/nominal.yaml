@@ -1,0 +1,34 @@
+# The paper's nominal case (Girin et al., CDC 2006, Fig. 3-5): M = 0.8 kg, ISM against CF.
+name: nominal
+description: >
+  Nominal case: moving mass 0.8 kg, the mass the controllers are designed for. The reference
+  starts at -16 mm with the carriage at mid-stroke (s(0) = 16 mm), then moves to +16 mm and back
+  in 75 ms quintic moves.
+paper_case: nominal
+plant:
+  fmu: builtin
+  parameters:
+    M: 0.8
+time: {start: 0.0, stop: 1.0, step: 0.001}
+reference: paper
+controller_delay_steps: 0
+seed: 0
+design_model:
+  M: 0.8
+metrics:
+  convergence_band_percent: 2.0
+  steady_state_windows: [[0.25, 0.30], [0.475, 0.65], [0.825, 1.0]]
+controllers:
+  - name: ISM
+    ism: {tF: 0.2, Q: [1.0, 1.0, 1.0], xi: 0.7, omega_n: 190.0, alpha: 1.0e5}
+    criteria:
+      convergence_time_s: {min: 0.19, max: 0.21}   # converges at tF = 0.2 s
+      overshoot_percent: {max: 1.0}                # "without overshoot"
+      max_abs_u_V: {max: 10.0}                     # realistic control input (Fig. 5)
+      pressure_min_Pa: {min: 1.05e5}               # no pressure saturation (Fig. 4)
+      pressure_max_Pa: {max: 6.95e5}
+  - name: CF
+    cf: {overshoot_percent: 4.6}
+    criteria:
+      max_abs_u_V: {max: 10.0}
+record: {every: 1, mat: true, plots: true}
