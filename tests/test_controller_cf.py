@@ -1,0 +1,110 @@
+"""CF (eq. 36): linearisation, Ackermann, requested overshoot, sign convention, sampled law."""
+import json
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from controller.cf import PAPER_GAINS, CFController, CFDesignError, ackermann, design_cf, linearise
+from controller.model import ControlModel
+from controller.synthetic import example_model_dict
+
+
+@pytest.fixture(scope="module")
+def model():
+    return ControlModel.from_dict(example_model_dict())
+
+
+def overshoot_by_ode(A, B, K):
+    """Independent check: integrate the closed loop for a unit step of y_d with solve_ivp."""
+    Acl = A - np.outer(B, K)
+    Br = B * K[0]
+    T = 12.0 / np.min(np.abs(np.linalg.eigvals(Acl).real))
+    sol = solve_ivp(lambda t, x: Acl @ x + Br, (0, T), np.zeros(3), method="Radau", rtol=1e-10, atol=1e-13,
+                    dense_output=True)
+    ts = np.linspace(0, T, 20001)
+    y = sol.sol(ts)[0]
+    y_inf = -np.linalg.solve(Acl, Br)[0]
+    return 100 * (y.max() - y_inf) / y_inf
+
+
+def test_linearisation_matches_the_nonlinear_model(model):
+    A, B, lin = linearise(model)
+    p0 = lin["p0"]
+    # jerk of the nonlinear model near the operating point vs the linear model, small perturbation
+    eps = np.array([1e-5, 1e-3, 0.0])  # y, v; a set through p_P - p_N
+    y, v = eps[0], eps[1]
+    d = 50.0                            # Pa of p_P - p_N
+    pP, pN = p0 + d / 2, p0 - d / 2
+    a = model.acceleration(pP, pN, v, y)
+    u = 1e-3
+    jerk = model.chi(pP, pN, v, y) + model.Gamma(pP, pN, y, 1.0) * u
+    lin_jerk = A[2] @ np.array([y, v, a]) + B[2] * u
+    assert lin_jerk == pytest.approx(jerk, rel=2e-2)
+    assert B[2] > 0 and A[0, 1] == 1 and A[1, 2] == 1
+
+
+def test_requested_overshoot_on_linear_model(model):
+    for os_pc in (4.6, 10.0):
+        d = design_cf(model, {"overshoot_percent": os_pc})
+        assert d.overshoot_percent == pytest.approx(os_pc, abs=1e-3)
+        assert overshoot_by_ode(d.A, d.B, d.gains) == pytest.approx(os_pc, abs=0.01)
+        assert np.all(d.poles.real < 0)
+        assert np.allclose(np.sort_complex(np.linalg.eigvals(d.A - np.outer(d.B, d.gains))), np.sort_complex(d.poles))
+    d = design_cf(model, {})
+    assert d.overshoot_percent == pytest.approx(4.6, abs=1e-3)
+    assert 0.6 < d.zeta < 0.75 and d.omega_n == 200.0
+    dd = d.as_dict()
+    json.dumps(dd)
+    assert dd["paper_gains"] == PAPER_GAINS and len(dd["poles"]) == 3
+
+
+def test_explicit_poles_and_ackermann(model):
+    poles = [-150.0, [-100.0, 80.0], [-100.0, -80.0]]
+    d = design_cf(model, {"poles": poles})
+    assert np.allclose(np.sort_complex(d.poles), np.sort_complex([-150, -100 + 80j, -100 - 80j]))
+    A = np.array([[0, 1.0, 0], [0, 0, 1.0], [-2.0, -3.0, -4.0]])
+    B = np.array([0, 0, 2.0])
+    K = ackermann(A, B, [-1, -2, -3])
+    assert np.allclose(np.sort(np.linalg.eigvals(A - np.outer(B, K)).real), [-3, -2, -1])
+    with pytest.raises(CFDesignError, match="unknown CF key"):
+        design_cf(model, {"overshot": 4.6})
+
+
+def test_sign_convention_paper_gains(model):
+    """The paper's positive gains give a stable loop as u = -(K_y e + K_v v + K_a a); the literal
+    '+' reading is unstable on the linearised model (B > 0)."""
+    d = design_cf(model, {})
+    Kp = np.array([PAPER_GAINS[k] for k in ("K_y", "K_v", "K_a")])
+    assert np.all(d.paper_gains_poles.real < 0)
+    assert np.max(np.linalg.eigvals(d.A + np.outer(d.B, Kp)).real) > 0
+    assert d.K_y > 0 and d.K_a > 0
+
+
+def test_cf_controller_on_nominal_model(model):
+    """Sampled CF with the control model as plant: converges to y_d(0) = -16 mm from y = 0."""
+    ctl = CFController(model, "paper", {}, h=1e-3)
+    assert ctl.output_names[:3] == ("u_P", "u_N", "u")
+    p0 = model.equilibrium_pressure()
+    x = np.array([p0, p0, 0.0, 0.0])
+    h, nsub = 1e-3, 5
+    for k in range(250):
+        out = dict(zip(ctl.output_names, ctl.step(k * h, [x[3], x[2], model.acceleration(*x), x[0], x[1], 293, 293])))
+        assert out["u_N"] == -out["u_P"]
+        u = max(-10.0, min(10.0, out["u"]))
+        dt = h / nsub
+        for _ in range(nsub):
+            f = lambda xx: model.rhs(xx, u)
+            k1 = f(x); k2 = f(x + dt / 2 * k1); k3 = f(x + dt / 2 * k2); k4 = f(x + dt * k3)
+            x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    assert abs(x[3] - (-0.016)) < 5e-4
+    assert out["e_y"] == pytest.approx(x[3] + 0.016, abs=1e-4)
+
+
+def test_error_feedback_variant(model):
+    ctl = CFController(model, "paper", {"feedback": "error"})
+    out = dict(zip(ctl.output_names, ctl.step(0.33, [0.0, 0.5, 10.0, 5e5, 5e5, 293, 293])))
+    y_d, v_d, a_d, _ = ctl.traj.eval(0.33)
+    assert out["e_v"] == pytest.approx(0.5 - v_d) and out["e_a"] == pytest.approx(10.0 - a_d)
+    d = ctl.design
+    assert out["u"] == pytest.approx(-(d.K_y * (0 - y_d) + d.K_v * (0.5 - v_d) + d.K_a * (10.0 - a_d)))
