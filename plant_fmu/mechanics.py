@@ -9,9 +9,12 @@ F_static the bristle deflection settles and the carriage stops):
 
     g(v)   = F_c + (F_s - F_c)*exp(-(v/v_s)^2)                 Stribeck curve [N]
     dz/dt  = v - sigma0*|v|*z/g(v)                               bristle deflection [m]
-    F_f    = sigma0*z + sigma1*exp(-(v/v_s)^2)*dz/dt             [N]
+    F_f    = sigma0*z + sigma1*dz/dt                              [N]
 
-sigma1 fades with speed so that it damps pre-sliding without adding viscous friction in sliding.
+sigma1 damps the bristles (about critically for the nominal mass); in steady sliding dz/dt = 0, so
+it adds no viscous friction there. In pre-sliding the deflection is elastic and bounded
+(|z| < F_static/sigma0); under a slowly rising force the breakaway comes at
+F_static*(1 - O(dF/dt / (sigma0*v_s))), i.e. at F_static for a quasi-static ramp.
 The end stops at +-stroke/2 are stiff Hunt-Crossley contacts, F = delta*(K_stop + B_stop*v_in),
 that only push.
 """
@@ -28,7 +31,7 @@ def lugre(v, z, F_static, F_coulomb, v_stribeck, sigma0, sigma1):
     e = math.exp(-(v / v_stribeck) ** 2)
     g = F_coulomb + (F_static - F_coulomb) * e
     dz = v - sigma0 * abs(v) * z / g
-    F_f = sigma0 * z + sigma1 * e * dz
+    F_f = sigma0 * z + sigma1 * dz
     return F_f, dz
 
 

@@ -20,7 +20,7 @@ DEFAULTS: dict[str, tuple[float, str, str]] = {
     "F_coulomb": (30.0, "N", "Coulomb (sliding) friction force"),
     "v_stribeck": (0.005, "m/s", "Stribeck velocity"),
     "sigma0": (1.0e6, "N/m", "LuGre bristle stiffness"),
-    "sigma1": (1000.0, "N.s/m", "LuGre bristle damping (fades with |v| on the Stribeck scale)"),
+    "sigma1": (2000.0, "N.s/m", "LuGre bristle damping"),
     "K_stop": (1.0e8, "N/m", "end-stop contact stiffness"),
     "B_stop": (2.0e7, "N.s/m2", "end-stop Hunt-Crossley damping (force = penetration*(K_stop + B_stop*v))"),
     "y0": (0.0, "m", "initial position (y = 0 at mid-stroke)"),

@@ -1,0 +1,318 @@
+"""Physical behaviour of the complete plant (plant_fmu), driven through its jitted integrator.
+
+The FMU runs this very integrator (tests/test_plant_fmu.py checks they agree bit for bit).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from plant_fmu import make_flow_table
+from plant_fmu.flow_table import (TABLE_PATH, FlowTable, chamber_flow_grid, default_table,
+                                  interp2, net_flow, null_equilibrium_pressure)
+from plant_fmu.integrator import (IX_PN, IX_PP, IX_TN, IX_TP, IX_UP, IX_V, IX_Y, N_STATES,
+                                  OUTPUT_NAMES, Plant)
+from plant_fmu.parameters import DEFAULTS, ParameterError
+
+H = 1e-3
+S = DEFAULTS["S"][0]
+GAMMA = DEFAULTS["gamma"][0]
+R = DEFAULTS["r_gas"][0]
+
+
+def run(plant: Plant, u_P, u_N, t_end: float, h: float = H):
+    """Step the plant; u_P/u_N are constants or functions of t. Returns (t, x history, out history)."""
+    n = int(round(t_end / h))
+    xs = np.empty((n + 1, N_STATES))
+    outs = np.empty((n + 1, len(OUTPUT_NAMES)))
+    xs[0] = plant.x
+    outs[0] = plant.out
+    for k in range(n):
+        t = k * h
+        uP = u_P(t) if callable(u_P) else u_P
+        uN = u_N(t) if callable(u_N) else u_N
+        plant.step(uP, uN, h)
+        xs[k + 1] = plant.x
+        outs[k + 1] = plant.out
+    return np.arange(n + 1) * h, xs, outs
+
+
+def volumes(y, vals):
+    V_P = vals["V_dead"] + vals["S"] * (0.5 * vals["stroke"] + y)
+    V_N = vals["V_dead"] + vals["S"] * (0.5 * vals["stroke"] - y)
+    return V_P, V_N
+
+
+# --------------------------------------------------------------------------- chambers (eq. 23, 24)
+
+def test_adiabatic_compression_conserves_pV_gamma():
+    """lambda = 0 and valves shut: p V^gamma, T V^(gamma-1) and the gas mass stay constant."""
+    pl = Plant({"flow_scale": 0.0, "lambda_wall": 0.0, "y0": 0.012, "p_P0": 3e5, "p_N0": 3e5})
+    t, xs, _ = run(pl, 0.0, 0.0, 0.4)
+    y = xs[:, IX_Y]
+    assert y.max() - y.min() > 5e-3, "the springs must move the piston (compress one chamber)"
+    for ip, iT, k in ((IX_PP, IX_TP, 0), (IX_PN, IX_TN, 1)):
+        V = volumes(y, pl.values)[k]
+        p, T = xs[:, ip], xs[:, iT]
+        assert p.max() / p.min() > 1.2  # a real compression/expansion happened
+        pvg = p * V**GAMMA
+        tvg = T * V ** (GAMMA - 1.0)
+        m = p * V / (R * T)
+        # exact in the model; the RK4 sub-steps leave ~1e-8 relative drift
+        np.testing.assert_allclose(pvg, pvg[0], rtol=1e-7)
+        np.testing.assert_allclose(tvg, tvg[0], rtol=1e-7)
+        np.testing.assert_allclose(m, m[0], rtol=1e-8)
+
+
+def test_wall_heat_exchange_relaxes_temperature_to_wall():
+    """With lambda > 0 (eq. 24) a compressed chamber's gas cools back towards T_wall."""
+    pl = Plant({"flow_scale": 0.0, "lambda_wall": 30.0, "y0": 0.012, "p_P0": 3e5, "p_N0": 3e5,
+                "b_v": 400.0})
+    t, xs, _ = run(pl, 0.0, 0.0, 2.0)
+    T_wall = pl.values["T_wall"]
+    dT_early = np.abs(xs[50:150, [IX_TP, IX_TN]] - T_wall).max()
+    dT_late = np.abs(xs[-1, [IX_TP, IX_TN]] - T_wall).max()
+    assert dT_early > 5.0
+    assert dT_late < 0.3 * dT_early
+    # mass is still conserved (heat exchange moves no gas)
+    y = xs[:, IX_Y]
+    V_P, _ = volumes(y, pl.values)
+    m = xs[:, IX_PP] * V_P / (R * xs[:, IX_TP])
+    np.testing.assert_allclose(m, m[0], rtol=1e-8)
+
+
+def test_mass_balance_of_a_chamber_being_charged():
+    """Gas mass p V/(r T) in chamber P = initial mass + integral of qm_P (valve P fully open)."""
+    pl = Plant({"p_P0": 1.5e5, "p_N0": 1.5e5})
+    h = 1e-4
+    t, xs, outs = run(pl, 10.0, 0.0, 0.06, h=h)
+    y = xs[:, IX_Y]
+    V_P, _ = volumes(y, pl.values)
+    m = xs[:, IX_PP] * V_P / (R * xs[:, IX_TP])
+    qm = outs[:, OUTPUT_NAMES.index("qm_P")]
+    assert qm.max() > 0.015  # close to the choked 20 g/s once the spool is open
+    m_int = m[0] + np.concatenate([[0.0], np.cumsum(0.5 * (qm[1:] + qm[:-1]) * h)])
+    assert m[-1] > 3 * m[0]
+    np.testing.assert_allclose(m, m_int, rtol=2e-4, atol=1e-8)
+
+
+# --------------------------------------------------------------------------- servodistributor (eq. 22)
+
+def test_valve_step_response_matches_second_order_law():
+    pl = Plant()
+    w, z = pl.values["omega_valve"], pl.values["zeta_valve"]
+    t, xs, outs = run(pl, 5.0, 0.0, 0.05)
+    wd = w * math.sqrt(1 - z * z)
+    expected = 5.0 * (1 - np.exp(-z * w * t) * (np.cos(wd * t) + z / math.sqrt(1 - z * z) * np.sin(wd * t)))
+    np.testing.assert_allclose(xs[:, IX_UP], expected, atol=1e-7)
+    np.testing.assert_allclose(outs[:, OUTPUT_NAMES.index("u_eff_P")], xs[:, IX_UP])
+    overshoot = xs[:, IX_UP].max() / 5.0 - 1.0
+    assert overshoot == pytest.approx(math.exp(-z * math.pi / math.sqrt(1 - z * z)), rel=1e-3)
+
+
+def test_input_voltage_is_saturated_at_u_max():
+    a, b = Plant(), Plant()
+    _, xa, _ = run(a, 25.0, -40.0, 0.05)
+    _, xb, _ = run(b, 10.0, -10.0, 0.05)
+    np.testing.assert_array_equal(xa, xb)
+
+
+# --------------------------------------------------------------------------- flow table
+
+def test_flow_table_shape_choke_and_null_leakage():
+    u, p, qm = chamber_flow_grid(7e5, 1e5, 293.15)
+    assert qm.shape == (u.size, p.size)
+    q_max = qm.max()
+    assert 0.018 < q_max < 0.022  # choked near 20 g/s at +10 V
+    assert qm[np.argmax(u), 0] == pytest.approx(q_max)
+    assert qm[np.argmin(u), -1] < -0.018  # exhausting a chamber at supply pressure
+    # monotone in u at every pressure, and decreasing in p at every u
+    assert np.all(np.diff(qm, axis=0) >= -1e-12)
+    assert np.all(np.diff(qm, axis=1) <= 1e-12)
+    # null leakage: 0.5..3 % of the maximum flow, through each passage at the equilibrium
+    p_eq = null_equilibrium_pressure(7e5, 1e5, 293.15)
+    assert 1e5 < p_eq < 7e5
+    assert net_flow(0.0, p_eq, 293.15, 7e5, 1e5, 293.15) == pytest.approx(0.0, abs=1e-12)
+    leak = net_flow(0.0, 1e5, 293.15, 7e5, 1e5, 293.15)  # into an empty chamber: supply leak
+    assert 0.005 * q_max <= leak <= 0.03 * q_max
+
+
+def test_flow_interpolation_is_c1_and_exact_at_nodes():
+    t = default_table()
+    for i in range(0, t.u.size, 7):
+        for j in range(0, t.ratio.size, 5):
+            assert interp2(t.u, t.ratio, t.coef, 0, t.u[i], t.ratio[j]) == t.qm_S[i, j]
+    # slopes match on both sides of interior nodes (C1), in u and in the ratio
+    eps = 1e-7
+    for i in (10, 30, 38, 45):
+        for rj in (0.5, 0.97, 0.995):
+            u0 = t.u[i]
+            left = (interp2(t.u, t.ratio, t.coef, 0, u0, rj) - interp2(t.u, t.ratio, t.coef, 0, u0 - eps, rj)) / eps
+            right = (interp2(t.u, t.ratio, t.coef, 0, u0 + eps, rj) - interp2(t.u, t.ratio, t.coef, 0, u0, rj)) / eps
+            assert left == pytest.approx(right, rel=1e-4, abs=1e-9)
+    for j in (20, 60, 75):
+        r0 = t.ratio[j]
+        ui = 3.3
+        left = (interp2(t.u, t.ratio, t.coef, 0, ui, r0) - interp2(t.u, t.ratio, t.coef, 0, ui, r0 - eps)) / eps
+        right = (interp2(t.u, t.ratio, t.coef, 0, ui, r0 + eps) - interp2(t.u, t.ratio, t.coef, 0, ui, r0)) / eps
+        assert left == pytest.approx(right, rel=1e-4, abs=1e-9)
+
+
+def test_flow_table_file_is_what_the_generator_writes(tmp_path):
+    out = tmp_path / "table.csv"
+    make_flow_table.main(["--out", str(out)])
+    assert out.read_bytes() == TABLE_PATH.read_bytes()
+    t = FlowTable.load(out)
+    assert t.qm_S.shape == (t.u.size, t.ratio.size)
+    assert t.p_ref == 7e5
+
+
+# --------------------------------------------------------------------------- mechanics (eq. 25)
+
+def _stick_plant(force: float) -> Plant:
+    """Valves shut, no springs, soft gas springs (big dead volume): a constant pneumatic force."""
+    p0 = 3e5
+    return Plant({"flow_scale": 0.0, "lambda_wall": 0.0, "K_spring": 0.0, "V_dead": 2e-3,
+                  "p_P0": p0 + 0.5 * force / S, "p_N0": p0 - 0.5 * force / S})
+
+
+def test_sticks_below_static_friction_without_creep():
+    """Raise the pressure force slowly to 0.9 F_static, then shut the valves and hold: the
+    carriage stays stuck (bounded pre-sliding deflection) and does not creep."""
+    from plant_fmu.parameters import I_flow_scale
+
+    F_s = DEFAULTS["F_static"][0]
+    pl = Plant({"K_spring": 0.0, "V_dead": 2e-3, "lambda_wall": 0.0})
+    F_idx = OUTPUT_NAMES.index("F_pneumatic")
+    n = 0
+    while pl.out[F_idx] < 0.9 * F_s:
+        pl.step(0.6, 0.0, H)
+        n += 1
+        assert n < 1000
+    pl.prm[I_flow_scale] = 0.0  # valves shut: the force now stays (nearly) constant
+    t, xs, outs = run(pl, 0.0, 0.0, 1.0)
+    y = xs[:, IX_Y]
+    assert outs[:, F_idx].min() > 0.89 * F_s
+    assert np.abs(y).max() < 2e-4  # only the bristles' pre-sliding deflection
+    assert abs(y[-1] - y[200]) < 1e-8  # no creep while stuck
+    assert np.abs(xs[200:, IX_V]).max() < 1e-6
+
+
+def test_slips_above_static_friction():
+    pl = _stick_plant(1.1 * DEFAULTS["F_static"][0])
+    t, xs, outs = run(pl, 0.0, 0.0, 0.3)
+    y = xs[:, IX_Y]
+    assert y.max() > 1e-3  # it broke away and slid
+    # while sliding the friction is Coulomb + Stribeck + viscous, well below the applied force
+    k = np.argmax(xs[:, IX_V])
+    F_f = outs[k, OUTPUT_NAMES.index("F_friction")]
+    assert DEFAULTS["F_coulomb"][0] * 0.9 < F_f < DEFAULTS["F_static"][0] + 1.0
+
+
+def test_breakaway_happens_at_static_friction_under_a_force_ramp():
+    """Ramp the pressure force (valve P slightly open, ~110 N/s): the carriage stays in
+    pre-sliding (bounded elastic deflection, < 0.2 mm) until friction peaks near F_static, then
+    slides on Coulomb + viscous friction. LuGre's breakaway tends to F_static as the ramp slows;
+    at this rate it is within 10 %."""
+    F_s = DEFAULTS["F_static"][0]
+    pl = Plant({"K_spring": 0.0, "V_dead": 2e-3, "lambda_wall": 0.0})
+    t, xs, outs = run(pl, 0.6, 0.0, 0.5)
+    F_f = outs[:, OUTPUT_NAMES.index("F_friction")]
+    k = int(np.argmax(F_f))
+    assert 0.9 * F_s < F_f[k] < F_s + 0.5
+    assert np.abs(xs[:k, IX_Y]).max() < 2e-4  # stuck (pre-sliding) up to breakaway
+    assert xs[-1, IX_Y] > 2e-3  # then it slides
+    assert F_f[-1] == pytest.approx(DEFAULTS["F_coulomb"][0] + DEFAULTS["b_v"][0] * xs[-1, IX_V], rel=0.02)
+
+
+def test_static_equilibrium_against_the_springs():
+    pl = Plant()
+    t, xs, outs = run(pl, 10.0, -10.0, 1.0)
+    y, v = xs[-1, IX_Y], xs[-1, IX_V]
+    F_pn = outs[-1, OUTPUT_NAMES.index("F_pneumatic")]
+    K = pl.values["K_spring"]
+    assert abs(v) < 1e-4
+    assert F_pn == pytest.approx(S * (7e5 - 1e5), rel=0.01)
+    assert abs(K * y - F_pn) <= DEFAULTS["F_static"][0] + 1e-6  # friction holds the remainder
+    assert y == pytest.approx(F_pn / K, abs=DEFAULTS["F_static"][0] / K)
+    assert abs(y) < 0.025
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_end_stops_hold_the_carriage(sign):
+    pl = Plant({"K_spring": 0.0})
+    t, xs, _ = run(pl, 10.0 * sign, -10.0 * sign, 0.6)
+    y = xs[:, IX_Y] * sign
+    assert y.max() < 0.025 + 1e-4  # penetration of a stiff stop only
+    assert y[-1] > 0.025  # resting on the stop
+    assert abs(xs[-1, IX_V]) < 1e-4
+    V_P, V_N = volumes(xs[:, IX_Y], pl.values)
+    assert min(V_P.min(), V_N.min()) > 0.9 * pl.values["V_dead"]
+
+
+# --------------------------------------------------------------------------- accuracy bar
+
+def _rich_input(t: float):
+    """1 s open-loop input with steps and ramps (same shape on both valves, opposite signs)."""
+    if t < 0.05:
+        u = 0.0
+    elif t < 0.2:
+        u = 4.0
+    elif t < 0.3:
+        u = -10.0 + 120.0 * (t - 0.2)  # ramp through zero, into saturation
+    elif t < 0.45:
+        u = 1.5
+    elif t < 0.55:
+        u = -6.0
+    elif t < 0.8:
+        u = 8.0 * math.sin(2 * math.pi * 10.0 * t)
+    else:
+        u = 0.3
+    return u, -u
+
+
+def test_accuracy_against_tight_radau_reference():
+    """doStep's RK4 vs scipy Radau (rtol 1e-10) on the same right-hand side, 1 s, ZOH input."""
+    from scipy.integrate import solve_ivp
+
+    pl = Plant()
+    ref = Plant()
+    scale = np.array([10, 1e3, 10, 1e3, 1e5, 300, 1e5, 300, 1e-2, 1, 1e-5])
+    x = ref.x.copy()
+    err_y = err_p = 0.0
+    v_max = 0.0
+    for k in range(1000):
+        uP, uN = _rich_input(k * H)
+        pl.step(uP, uN, H)
+        sol = solve_ivp(lambda t, x: ref.derivatives(x, uP, uN), (0.0, H), x, method="Radau",
+                        rtol=1e-10, atol=1e-12 * scale)
+        assert sol.success
+        x = sol.y[:, -1]
+        err_y = max(err_y, abs(pl.x[IX_Y] - x[IX_Y]))
+        err_p = max(err_p, abs(pl.x[IX_PP] - x[IX_PP]), abs(pl.x[IX_PN] - x[IX_PN]))
+        v_max = max(v_max, abs(x[IX_V]))
+    assert v_max > 0.5  # the input really drives the carriage
+    assert err_y <= 1e-6
+    assert err_p <= 100.0
+
+
+# --------------------------------------------------------------------------- parameters
+
+@pytest.mark.parametrize("name,value", [("M", 0.0), ("M", -1.0), ("p_supply", 0.9e5),
+                                        ("V_dead", float("nan")), ("T_wall", float("inf"))])
+def test_bad_parameter_is_rejected_with_its_name(name, value):
+    with pytest.raises(ParameterError) as e:
+        Plant({name: value})
+    assert e.value.name == name
+    assert name in str(e.value)
+
+
+def test_initial_state_is_at_rest_at_null_leakage_equilibrium():
+    pl = Plant({"y0": 0.004})
+    p_eq = null_equilibrium_pressure(7e5, 1e5, 293.15)
+    assert pl.x[IX_PP] == pl.x[IX_PN] == p_eq
+    assert pl.x[IX_Y] == 0.004 and pl.x[IX_V] == 0.0
+    pl2 = Plant({"p_P0": 2e5})
+    assert pl2.x[IX_PP] == 2e5 and pl2.x[IX_PN] == p_eq
