@@ -1,0 +1,155 @@
+"""Controller process and link: round trip, failures detected with clear errors, malformed frames."""
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from controller.factory import build_controller
+from controller.link import ERROR, HELLO, STEP, ControllerError, ControllerLink, frame
+from controller.synthetic import example_model_dict
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MEAS = np.array([0.0, 0.0, 0.0, 5.3e5, 5.3e5, 293.15, 293.15])
+
+
+@pytest.fixture(scope="module")
+def model_dict():
+    return example_model_dict()
+
+
+def config(model_dict, kind="ism", **kw):
+    return {"controller": kind, "name": kind.upper(), "h": 1e-3, "reference": "paper", "model": model_dict,
+            "settings": {}, **kw}
+
+
+def _alive(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.parametrize("transport", ["unix", "tcp"])
+@pytest.mark.parametrize("kind", ["ism", "cf"])
+def test_round_trip_matches_in_process_controller(model_dict, transport, kind):
+    cfg = config(model_dict, kind)
+    local, _ = build_controller(cfg)
+    with ControllerLink.start(cfg, transport=transport, timeout_s=5.0) as link:
+        assert link.output_names[:3] == ("u_P", "u_N", "u")
+        assert link.output_names[-1] == "compute_us"
+        assert link.output_names[:-1] == tuple(local.output_names)
+        assert link.pid != os.getpid() and _alive(link.pid)
+        assert link.info["controller"] == kind and "design" in link.info
+        rng = np.random.default_rng(1)
+        for k in range(50):
+            meas = MEAS + rng.normal(0, 1, 7) * [1e-3, 1e-2, 1.0, 1e3, 1e3, 1.0, 1.0]
+            out = link.step(k * 1e-3, meas)
+            ref = local.step(k * 1e-3, meas)
+            assert out.dtype == np.float64 and out.shape == (len(link.output_names),)
+            np.testing.assert_array_equal(out[:-1], np.array(ref))
+            assert 0.0 < out[-1] < 1e5               # compute time, µs
+        buf = np.empty(len(link.output_names))
+        assert link.step(0.05, MEAS, out=buf) is buf
+        proc = link.proc
+    assert proc.wait(2.0) == 0                      # clean exit after close()
+
+
+def test_killed_controller_is_detected_within_timeout(model_dict):
+    link = ControllerLink.start(config(model_dict), timeout_s=2.0)
+    link.step(0.0, MEAS)
+    os.kill(link.pid, signal.SIGKILL)
+    t0 = time.monotonic()
+    with pytest.raises(ControllerError) as exc:
+        link.step(0.001, MEAS)
+    assert time.monotonic() - t0 < 2.5
+    msg = str(exc.value)
+    assert "'ISM'" in msg and "died" in msg and "SIGKILL" in msg and "t=0.001" in msg and "\n" not in msg
+    with pytest.raises(ControllerError, match="link is closed"):
+        link.step(0.002, MEAS)
+    link.close()
+
+
+def test_hung_controller_times_out(model_dict):
+    link = ControllerLink.start(config(model_dict), timeout_s=0.5)
+    link.step(0.0, MEAS)
+    pid = link.pid
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(ControllerError, match=r"'ISM' .*no reply within 0.5 s during step at t=0.001 s"):
+            link.step(0.001, MEAS)
+        assert time.monotonic() - t0 < 1.5
+    finally:
+        try:
+            os.kill(pid, signal.SIGCONT)
+        except ProcessLookupError:
+            pass                     # the link already killed and reaped the hung process
+        link.close()
+    assert not _alive(pid)
+
+
+def test_malformed_and_unknown_frames_get_error_frames(model_dict):
+    with ControllerLink.start(config(model_dict)) as link:
+        t, body = link.send_raw(b"garbage!" * 3)
+        assert t == ERROR and b"malformed frame header" in body
+        t, body = link.send_raw(frame(99, b"xyz"))
+        assert t == ERROR and b"unexpected message type 99" in body
+        t, body = link.send_raw(frame(STEP, b"\0" * 10))
+        assert t == ERROR and b"STEP payload must be 72 bytes" in body
+        t, body = link.send_raw(frame(HELLO, b"{}"))
+        assert t == ERROR and b"already configured" in body
+        with pytest.raises(ControllerError, match=r"'ISM' .*error frame: non-finite input y, p_P at t=0.002 s"):
+            link.step(0.002, [np.nan, 0, 0, np.inf, 5e5, 293, 293])
+        out = link.step(0.003, MEAS)                  # still serving
+        assert np.isfinite(out).all()
+
+
+def test_bad_config_is_rejected_at_start(model_dict):
+    cfg = config(model_dict, reference={"initial": 0.0, "segments": [{"move": {"to": 0.01, "duration": 0}}]})
+    with pytest.raises(ControllerError, match=r"'ISM': configuration rejected: TrajectoryError: "
+                                              r"reference.segments\[0\]: move duration must be > 0 at start"):
+        ControllerLink.start(cfg)
+    with pytest.raises(ControllerError, match=r"configuration rejected: .*settings: unknown ISM key"):
+        ControllerLink.start(config(model_dict, settings={"alfa": 1.0}))
+
+
+def test_server_exits_when_master_dies(model_dict, tmp_path):
+    script = tmp_path / "master.py"
+    script.write_text(textwrap.dedent(f"""
+        import json, sys, time
+        sys.path.insert(0, {ROOT!r})
+        from controller.link import ControllerLink
+        cfg = json.load(open({str(tmp_path / 'cfg.json')!r}))
+        link = ControllerLink.start(cfg)
+        print(link.pid, flush=True)
+        time.sleep(60)
+    """))
+    import json
+    (tmp_path / "cfg.json").write_text(json.dumps(config(model_dict)))
+    master = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        server_pid = int(master.stdout.readline())
+        assert _alive(server_pid)
+        master.kill()
+        master.wait()
+        deadline = time.monotonic() + 3.0
+        while _alive(server_pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _alive(server_pid)
+    finally:
+        if master.poll() is None:
+            master.kill()
+
+
+def test_link_module_is_light():
+    code = ("import sys, controller.link; "
+            "bad = [m for m in sys.modules if (m.startswith('controller.') and m != 'controller.link') "
+            "or m.startswith('scipy')]; print(bad); sys.exit(1 if bad else 0)")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
