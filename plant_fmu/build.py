@@ -32,7 +32,7 @@ HASH_ENTRY = "resources/plant_source_hash.txt"
 
 _PKG = Path(__file__).resolve().parent
 #: the physics modules copied into the FMU (its core package), plus the data folder
-CORE_MODULES = ("parameters.py", "flow_table.py", "valve.py", "chamber.py", "mechanics.py",
+CORE_MODULES = ("_jit.py", "parameters.py", "flow_table.py", "valve.py", "chamber.py", "mechanics.py",
                 "integrator.py")
 SCRIPT = "fmu_slave.py"
 DATA_FILES = ("data/valve_flow_table.csv",)

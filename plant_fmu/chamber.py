@@ -22,12 +22,12 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from ._jit import njit
 
 V_MIN = 1e-9  # m3, floor on a chamber volume (guards deep end-stop penetration)
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def volumes(y, S, stroke, V_dead):
     """(V_P, V_N) [m3] at position y [m]."""
     V_P = V_dead + S * (0.5 * stroke + y)
@@ -39,13 +39,13 @@ def volumes(y, S, stroke, V_dead):
     return V_P, V_N
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def wall_area(V_X, S, D_bore, d_rod):
     """Sc_X [m2]: gas-wall contact area of a chamber of volume V_X [m3]."""
     return 2.0 * S + math.pi * (D_bore + d_rod) * V_X / S
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def chamber_rhs(p_X, T_X, V_X, dV_X, qm_in, qm_out, T_r, T_c, lam, Sc_X, r, gamma):
     """(dp_X/dt [Pa/s], dT_X/dt [K/s]) of one chamber (eq. 23 with eq. 24)."""
     dQ_X = lam * Sc_X * (T_c - T_X)                                              # eq. 24

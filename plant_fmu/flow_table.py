@@ -19,7 +19,7 @@ import re
 from pathlib import Path
 
 import numpy as np
-from numba import njit
+from ._jit import njit
 
 TABLE_PATH = Path(__file__).parent / "data" / "valve_flow_table.csv"
 
@@ -121,7 +121,7 @@ def hermite_coefficients(u: np.ndarray, ratio: np.ndarray, qm: np.ndarray) -> np
     return np.ascontiguousarray(np.stack([qm, F_u, F_r, F_ur]))
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def _cell(grid, x):
     """Index i of the cell [grid[i], grid[i+1]] holding x (x already clamped)."""
     n = grid.shape[0]
@@ -133,7 +133,7 @@ def _cell(grid, x):
     return i
 
 
-@njit(cache=True)
+@njit
 def interp2(ug, rg, coef, k, u, r):
     """C1 interpolation of table k (coef[k] = (4, nu, nr) Hermite node data) at (u, r).
 
@@ -175,7 +175,7 @@ def interp2(ug, rg, coef, k, u, r):
             + b1 * (c0 * Fu[i + 1, j] + c1 * Fu[i + 1, j + 1] + d0 * Fur[i + 1, j] + d1 * Fur[i + 1, j + 1]))
 
 
-@njit(cache=True)
+@njit
 def valve_flows(u_eff, p, T, p_supply, p_exhaust, T_supply, ug, rg, coef, p_ref, T_ref):
     """Mass flows [kg/s] of one three-way valve at spool position u_eff [V] on a chamber at (p, T).
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from ._jit import njit
 
 from . import parameters as P
 from .chamber import chamber_rhs, volumes, wall_area
@@ -35,7 +35,7 @@ OUTPUT_NAMES = ("y", "v", "a", "p_P", "p_N", "T_P", "T_N", "F_pneumatic", "F_fri
 N_OUT = len(OUTPUT_NAMES)
 
 
-@njit(cache=True)
+@njit
 def rhs(x, u_sat_P, u_sat_N, prm, ug, rg, coef, p_ref, T_ref, dx, out):
     """dx/dt of the complete plant at state x for saturated inputs (V). Writes dx and out."""
     M = prm[P.I_M]
@@ -110,7 +110,7 @@ I_DQDP = P.N_PARAMS
 N_PRM = P.N_PARAMS + 1
 
 
-@njit(cache=True)
+@njit
 def n_substeps_for(x, h, prm):
     """Number of RK4 sub-steps for a step of size h [s] from state x.
 
@@ -140,7 +140,7 @@ def n_substeps_for(x, h, prm):
     return n if n > n_min else n_min
 
 
-@njit(cache=True)
+@njit
 def do_step(x, u_P, u_N, h, prm, ug, rg, coef, p_ref, T_ref, work, out):
     """Advance x in place over h [s] with inputs u_P, u_N [V] held; write outputs at t+h to out.
 
@@ -174,7 +174,7 @@ def do_step(x, u_P, u_N, h, prm, ug, rg, coef, p_ref, T_ref, work, out):
     return n
 
 
-@njit(cache=True)
+@njit
 def outputs(x, u_P, u_N, prm, ug, rg, coef, p_ref, T_ref, work, out):
     """Write the outputs at state x with inputs u_P, u_N [V] to out (no time advance)."""
     u_max = prm[P.I_u_max]

@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from ._jit import njit
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def lugre(v, z, F_static, F_coulomb, v_stribeck, sigma0, sigma1):
     """(F_f [N], dz/dt [m/s]) of the LuGre friction model."""
     e = math.exp(-(v / v_stribeck) ** 2)
@@ -35,7 +35,7 @@ def lugre(v, z, F_static, F_coulomb, v_stribeck, sigma0, sigma1):
     return F_f, dz
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def end_stop_force(y, v, stroke, K_stop, B_stop):
     """Contact force [N] of the end stops at +-stroke/2 (positive pushes towards +y)."""
     y_lim = 0.5 * stroke
@@ -50,7 +50,7 @@ def end_stop_force(y, v, stroke, K_stop, B_stop):
     return 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def acceleration(F_pneumatic, F_f, v, y, F_stop, M, b_v, K_spring):
     """dv/dt [m/s2] (eq. 25)."""
     return (F_pneumatic - F_f - b_v * v - K_spring * y + F_stop) / M

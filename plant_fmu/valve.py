@@ -13,10 +13,10 @@ u_eff then selects the flow through the static table (flow_table.py).
 """
 from __future__ import annotations
 
-from numba import njit
+from ._jit import njit
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def saturate(u, u_max):
     """Input voltage u [V] saturated at +-u_max [V]; NaN inputs give 0."""
     if u > u_max:
@@ -28,7 +28,7 @@ def saturate(u, u_max):
     return u
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def spool_rhs(u_eff, w, u_sat, omega, zeta):
     """Time derivatives (d u_eff/dt [V/s], dw/dt [V/s^2]) of the spool (eq. 22)."""
     return w, omega * omega * (u_sat - u_eff) - 2.0 * zeta * omega * w
