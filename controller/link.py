@@ -48,6 +48,9 @@ MAX_PAYLOAD = 1 << 20
 DEFAULT_SPIN_US = 200.0
 
 
+_yield = getattr(os, "sched_yield", lambda: None)
+
+
 class ControllerError(RuntimeError):
     """One-line error from the controller link: names the controller, what happened, simulated time."""
 
@@ -105,6 +108,8 @@ class FrameReader:
                 k = sock.recv_into(self.view[self.n:])
             except (BlockingIOError, InterruptedError):
                 if time.perf_counter_ns() < spin_end:
+                    # yield: if the peer was scheduled on this very core, let it run now
+                    _yield()
                     continue
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
