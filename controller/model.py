@@ -315,3 +315,22 @@ class ControlModel:
             raise ModelError(f"model: unknown field(s) {sorted(extra)}")
         d["flow"] = FlowPolynomials.from_dict(d["flow"]) if isinstance(d["flow"], dict) else d["flow"]
         return cls(**d)
+
+
+def control_model_from_plant(values: dict, u, p, qm, k: float = 1.2, **overrides) -> ControlModel:
+    """ControlModel from plant parameter values and the plant's flow table (no plant import here).
+
+    values: name -> float, or name -> (value, unit, description) as in plant_fmu.parameters.DEFAULTS;
+    uses M, S, stroke, V_dead, T_supply, b_v, K_spring, p_supply, p_exhaust when present:
+    V0 = V_dead + S stroke / 2, T = T_supply, K_r = K_spring. u, p, qm: the flow grid for
+    fit_flow_polynomials. `overrides` set any ControlModel field directly (e.g. M=0.8)."""
+    def get(name, default):
+        v = values.get(name, default)
+        return float(v[0] if isinstance(v, (tuple, list)) else v)
+    S = get("S", 2.916e-3)
+    stroke = get("stroke", 0.05)
+    fields = dict(M=get("M", 0.8), S=S, stroke=stroke, V0=get("V_dead", 1e-5) + S * stroke / 2,
+                  k=k, T=get("T_supply", 293.15), b_v=get("b_v", 100.0), K_r=get("K_spring", 75000.0),
+                  p_supply=get("p_supply", 7e5), p_exhaust=get("p_exhaust", 1e5))
+    fields.update(overrides)
+    return ControlModel(flow=fit_flow_polynomials(u, p, qm), **fields)

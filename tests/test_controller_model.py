@@ -140,3 +140,12 @@ def test_equilibrium_pressure(model):
     p0 = model.equilibrium_pressure()
     assert 1e5 < p0 < 7e5
     assert abs(model.flow.phi_of(p0)) < 1e-9
+
+
+def test_control_model_from_plant_values():
+    from controller.model import control_model_from_plant
+    values = {"M": (1.8, "kg", "mass"), "V_dead": 2e-5, "K_spring": 70000.0, "b_v": 50.0, "T_supply": 300.0}
+    m = control_model_from_plant(values, *iso6358_grid(), b_v=60.0)
+    assert m.M == 1.8 and m.K_r == 70000.0 and m.b_v == 60.0 and m.T == 300.0 and m.k == 1.2
+    assert m.V0 == pytest.approx(2e-5 + 2.916e-3 * 0.025)
+    assert m.check_Gamma_positive() > 0
