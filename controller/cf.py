@@ -120,7 +120,7 @@ def step_overshoot(A, B, K, t_end=None, n=4000) -> float:
     w, V = np.linalg.eig(Acl)
     c = np.linalg.solve(V, x_inf)
     y = x_inf[0] - np.real((V[0] * c) @ np.exp(np.outer(w, ts)))
-    return float(100.0 * (y.max() - x_inf[0]) / abs(x_inf[0]))
+    return max(0.0, float(100.0 * (y.max() - x_inf[0]) / abs(x_inf[0])))
 
 
 def _poles(omega_n, zeta, ratio):
