@@ -201,7 +201,7 @@ def design_cf(model: ControlModel | dict, settings: dict | CFSettings | None = N
         lo, hi = 0.05, 0.999
         if step_overshoot(A, B, ackermann(A, B, _poles(omega_n, hi, s.pole_ratio))) > target:
             raise CFDesignError("requested overshoot unreachable with this pole_ratio (increase it)")
-        for _ in range(60):                       # overshoot decreases with zeta
+        for _ in range(45):                       # overshoot decreases with zeta
             mid = 0.5 * (lo + hi)
             if step_overshoot(A, B, ackermann(A, B, _poles(omega_n, mid, s.pole_ratio))) > target:
                 lo = mid

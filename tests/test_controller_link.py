@@ -153,3 +153,20 @@ def test_link_module_is_light():
             "or m.startswith('scipy')]; print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_connect_to_a_server_started_elsewhere(model_dict):
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    srv = subprocess.Popen([sys.executable, "-m", "controller.serve", "--listen", "tcp:127.0.0.1:0", "--forever",
+                            "--idle-timeout", "10"], stdout=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    try:
+        line = srv.stdout.readline().split()
+        assert line[0] == "LISTENING" and line[1].startswith("tcp:127.0.0.1:")
+        for _ in range(2):                                   # --forever: one session after another
+            with ControllerLink.connect(line[1], config(model_dict, "cf")) as link:
+                assert link.pid == srv.pid
+                assert link.output_names[0] == "u_P" and np.isfinite(link.step(0.0, MEAS)).all()
+        assert srv.poll() is None
+    finally:
+        srv.kill()
+        srv.wait()
