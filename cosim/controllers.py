@@ -36,7 +36,8 @@ def design_model_fields(sc) -> dict:
     flow = _flow_fit(p_supply, p_exhaust, T)
     return {
         "M": pick(dm.M, "M"), "S": S, "V0": V_dead + S * stroke / 2, "k": dm.k, "r": 287.0, "T": T,
-        "b_v": pick(dm.b_v, "b_v"), "K_r": pick(dm.K_spring, "K_spring"), "flow": flow,
+        "b_v": pick(dm.b_v, "b_v"), "K_r": pick(dm.K_spring, "K_spring"), "stroke": stroke,
+        "p_exhaust": p_exhaust, "p_supply": p_supply, "flow": flow,
     }
 
 
@@ -48,12 +49,10 @@ def controller_config(sc, spec) -> dict:
         "controller": spec.kind,
         "name": spec.name,
         "h": sc.time.step,
-        "t0": sc.time.start,
         "y0": _y0(sc),
         "reference": sc.reference,
         "model": model,
-        "settings": spec.settings.model_dump(mode="json"),
-        "seed": sc.seed,
+        "settings": spec.settings.to_controller(),
     }
 
 
@@ -73,7 +72,7 @@ def design(sc, spec) -> dict:
     model = ControlModel.from_dict(cfg["model"])
     try:
         if spec.kind == "ism":
-            d = design_ism(model, cfg["settings"], reference=cfg["reference"], y0=cfg["y0"], t0=cfg["t0"])
+            d = design_ism(model, cfg["settings"], reference=cfg["reference"], y0=cfg["y0"])
         else:
             d = design_cf(model, cfg["settings"])
     except ValueError as e:

@@ -132,13 +132,27 @@ class TimeSpec(_Strict):
         return self
 
 
-class UncertaintyBounds(_Strict):
-    """Bounds of the eq. 30 uncertainties used to check the gain condition (20)."""
+class Eq20Bounds(_Strict):
+    """Explicit values of the quantities of the gain condition (20); unset ones are derived."""
 
-    dT_K: float = Field(30.0, ge=0, description="|ΔT| bound, K")
-    dphi_rel: float = Field(0.2, ge=0, description="|Δφ| bound, relative to max |φ|")
-    dpsi_rel: float = Field(0.2, ge=0, description="|Δψ| bound, relative to ψ")
-    dM_rel: float = Field(1.25, ge=0, description="|ΔM| bound, relative to M (the paper's +125 %)")
+    C0: float | None = Field(None, ge=0, description="bound of |chi_bar|, m/s3")
+    Km: float | None = Field(None, gt=0, description="lower bound of Gamma_bar")
+    KM: float | None = Field(None, gt=0, description="upper bound of Gamma_bar")
+    Delta: float | None = Field(None, ge=0, description="bound of |delta| in eq. 19")
+    eta: float | None = Field(None, gt=0, description="eta of the eta-attractivity condition (18)")
+    u0M: float | None = Field(None, ge=0, description="bound of |v0| (default: computed from the design)")
+
+
+class Eq30Uncertainty(_Strict):
+    """Bounds of the eq. 30 uncertainties from which C0, Km and KM are derived (docs/controller.md).
+    A number x means [-x, x]; a pair is [lo, hi]."""
+
+    dT: float | list[float] | None = Field(None, description="ΔT, K (default 30)")
+    dM: float | list[float] | None = Field(None, description="ΔM, kg (default [0, 1.0]: the paper's +125 %)")
+    dphi: float | list[float] | None = Field(None, description="Δφ, kg/s (default: the fit's worst residual)")
+    dpsi: float | list[float] | None = Field(None, description="Δψ, kg/(s·V) (default: residual / u_max)")
+    v_max: float | None = Field(None, gt=0, description="largest |v| considered, m/s (default 1)")
+    j_d_max: float | None = Field(None, ge=0, description="largest reference jerk, m/s3 (default: the reference's)")
 
 
 class ISMSettings(_Strict):
@@ -149,8 +163,12 @@ class ISMSettings(_Strict):
                            description="diagonal of the LQ weight Q (paper: identity)")
     xi: float = Field(0.7, gt=0, description="damping ξ of the sliding polynomial")
     omega_n: float = Field(190.0, gt=0, description="natural frequency ω_n of the sliding polynomial, rad/s")
-    alpha: float = Field(1e5, ge=0, description="gain α of the discontinuous part v1 = -α·sign(σ)")
-    bounds: UncertaintyBounds = Field(default_factory=UncertaintyBounds)
+    alpha: float = Field(1e5, ge=0, description="gain α of the discontinuous part v1 = -α·sign(σ), m/s3")
+    bounds: Eq20Bounds = Field(default_factory=Eq20Bounds)
+    uncertainty: Eq30Uncertainty = Field(default_factory=Eq30Uncertainty)
+    v0_feedback: Literal["ideal", "measured"] = Field(
+        "ideal", description="evaluate v0 (eq. 35) on the ideal state z0 = -ζ (equal to z on the sliding "
+                             "manifold) or on the measured z (docs/controller.md)")
 
     @field_validator("Q")
     @classmethod
@@ -159,21 +177,31 @@ class ISMSettings(_Strict):
             raise ValueError("Q entries must be finite and > 0")
         return v
 
+    def to_controller(self) -> dict:
+        d = self.model_dump(mode="json")
+        d["bounds"] = {k: v for k, v in d["bounds"].items() if v is not None}
+        d["uncertainty"] = {k: v for k, v in d["uncertainty"].items() if v is not None}
+        return d
+
 
 class CFGains(_Strict):
-    K_y: float
-    K_v: float
-    K_a: float
+    K_y: float = Field(..., description="V/m")
+    K_v: float = Field(..., description="V/(m/s)")
+    K_a: float = Field(..., description="V/(m/s2)")
 
 
 class CFSettings(_Strict):
     """Classical state feedback u = K_y(y - y_d) + K_v·v + K_a·a (paper eq. 36)."""
 
-    overshoot_percent: float | None = Field(4.6, gt=0, lt=100,
-                                            description="overshoot the pole placement is designed for, %")
+    overshoot_percent: float = Field(4.6, gt=0, lt=100,
+                                     description="step overshoot the pole placement is designed for, %")
+    omega_n: float = Field(200.0, gt=0, description="natural frequency of the dominant pole pair, rad/s")
+    pole_ratio: float = Field(5.0, gt=0, description="the real pole sits at -pole_ratio·omega_n")
     poles: list[list[float]] | None = Field(
-        None, description="explicit closed-loop poles as [re, im] pairs (overrides overshoot_percent)")
-    gains: CFGains | None = Field(None, description="explicit gains (overrides the design)")
+        None, description="explicit closed-loop poles as [re, im] pairs (overrides the overshoot design)")
+    gains: CFGains | None = Field(None, description="explicit gains (overrides the design), e.g. the paper's")
+    feedback: Literal["state", "error"] = Field(
+        "state", description="'state': eq. 36 as printed (v and a); 'error': v - v_d and a - a_d")
 
     @field_validator("poles")
     @classmethod
@@ -185,6 +213,9 @@ class CFSettings(_Strict):
         if any(p[0] >= 0 for p in v):
             raise ValueError("poles must have negative real parts")
         return v
+
+    def to_controller(self) -> dict:
+        return {k: v for k, v in self.model_dump(mode="json").items() if v is not None}
 
 
 class Criterion(_Strict):
