@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import math
-import time
+
 
 import numpy as np
 import scipy.linalg as sla

@@ -12,7 +12,7 @@ Sliding variable s = y - y_d, relative degree 3:  s''' = chi + Gamma * u       (
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, asdict
+from dataclasses import dataclass, asdict
 import math
 
 import numpy as np

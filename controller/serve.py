@@ -19,7 +19,7 @@ import sys
 import tempfile
 import time
 
-from .link import (BYE, ERROR, HEADER, HELLO, MAGIC, MSG_NAMES, OUTPUT, PROTOCOL_VERSION, READY, SEQ, STEP,
+from .link import (BYE, HELLO, MAGIC, MSG_NAMES, OUTPUT, PROTOCOL_VERSION, READY, SEQ, STEP,
                    STEP_PAYLOAD, FrameReader, PeerClosed, ProtocolError, error_frame, frame, parse_address,
                    send_all)
 

@@ -3,7 +3,7 @@ import json
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
+from scipy.linalg import expm
 
 from controller.cf import PAPER_GAINS, CFController, CFDesignError, ackermann, design_cf, linearise
 from controller.model import ControlModel
@@ -16,14 +16,21 @@ def model():
 
 
 def overshoot_by_ode(A, B, K):
-    """Independent check: integrate the closed loop for a unit step of y_d with solve_ivp."""
+    """Independent check: exact discretisation of the closed loop (augmented with the constant step
+    input) stepped on a fine grid, for a unit step of y_d."""
     Acl = A - np.outer(B, K)
     Br = B * K[0]
     T = 12.0 / np.min(np.abs(np.linalg.eigvals(Acl).real))
-    sol = solve_ivp(lambda t, x: Acl @ x + Br, (0, T), np.zeros(3), method="Radau", rtol=1e-10, atol=1e-13,
-                    dense_output=True)
-    ts = np.linspace(0, T, 20001)
-    y = sol.sol(ts)[0]
+    n = 20000
+    Aug = np.zeros((4, 4))
+    Aug[:3, :3] = Acl
+    Aug[:3, 3] = Br
+    E = expm(Aug * (T / n))
+    x = np.array([0.0, 0.0, 0.0, 1.0])
+    y = np.empty(n)
+    for i in range(n):
+        x = E @ x
+        y[i] = x[0]
     y_inf = -np.linalg.solve(Acl, Br)[0]
     return 100 * (y.max() - y_inf) / y_inf
 

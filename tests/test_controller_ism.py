@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from controller.ism import (ISMController, ISMDesignError, ISMSettings, alpha_min, design_ism, finite_time_lq)
-from controller.model import ControlModel, FlowPolynomials, ModelError, Uncertainty
+from controller.model import ControlModel, ModelError
 from controller.synthetic import example_model_dict
 
 PAPER_M = np.array([[2.4142, 2.4142, 1.0000], [2.4142, 4.8284, 2.4142], [1.0000, 2.4142, 2.4142]])
@@ -53,7 +53,13 @@ def test_care_residual_and_gramian():
     # H by plain quadrature of exp(A_m^T t) B B^T exp(A_m t)
     from scipy.linalg import expm
     ts = np.linspace(0, 0.2, 4001)
-    vals = np.array([expm(lq.A_m.T * t) @ B @ B.T @ expm(lq.A_m * t) for t in ts])
+    E_dt = expm(lq.A_m * (ts[1] - ts[0]))
+    E = np.eye(3)
+    vals = []
+    for _ in ts:
+        vals.append(E.T @ B @ B.T @ E)
+        E = E @ E_dt
+    vals = np.array(vals)
     H = np.trapezoid(vals, ts, axis=0)
     assert np.allclose(H, lq.H, rtol=1e-5, atol=1e-12)
 
