@@ -138,10 +138,10 @@ def test_vendor_jack_me_and_cs_agree(c_fmus, ver):
     fmu = c_fmus[("vendor_jack", ver)]
     cs, me = _sim(fmu, "CoSimulation", stop=0.5, u=3.0), _sim(fmu, "ModelExchange", stop=0.5, u=3.0)
     t = cs["time"]
-    assert np.max(np.abs(_on_grid(me, "jack.x_piston", t) - cs["jack.x_piston"])) < 1e-3      # mm
-    assert np.max(np.abs(_on_grid(me, "chamberP.p", t) - cs["chamberP.p"])) < 1e-4           # bar
-    assert np.max(np.abs(_on_grid(me, "chamberN.p", t) - cs["chamberN.p"])) < 1e-4
-    assert np.max(np.abs(_on_grid(me, "jack.v_piston", t) - cs["jack.v_piston"])) < 0.1      # mm/s
+    assert np.max(np.abs(_on_grid(me, "jack.x_piston", t) - cs["jack.x_piston"])) < 1e-4      # mm
+    assert np.max(np.abs(_on_grid(me, "chamberP.p", t) - cs["chamberP.p"])) < 1e-5           # bar
+    assert np.max(np.abs(_on_grid(me, "chamberN.p", t) - cs["chamberN.p"])) < 1e-5
+    assert np.max(np.abs(_on_grid(me, "jack.v_piston", t) - cs["jack.v_piston"])) < 1e-2     # mm/s
 
 
 def test_vendor_jack_fmi2_and_fmi3_give_identical_cs_results(c_fmus):
@@ -288,10 +288,10 @@ _CHILD = textwrap.dedent("""
     import sys
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
-    fmu, at_name, at = sys.argv[1], sys.argv[2], float(sys.argv[3])
+    fmu, at_name, at, unz = sys.argv[1], sys.argv[2], float(sys.argv[3]), sys.argv[4]
     md = read_model_description(fmu)
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu), modelIdentifier=md.coSimulation.modelIdentifier,
+    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu, unz), modelIdentifier=md.coSimulation.modelIdentifier,
                   instanceName="child")
     s.instantiate()
     s.setupExperiment(startTime=0.0)
@@ -308,13 +308,13 @@ _CHILD = textwrap.dedent("""
 """)
 
 
-def _child(fmu, at_name, at):
-    return subprocess.Popen([sys.executable, "-c", _CHILD, str(fmu), at_name, repr(at)],
+def _child(fmu, at_name, at, unz):
+    return subprocess.Popen([sys.executable, "-c", _CHILD, str(fmu), at_name, repr(at), str(unz)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def test_crash_fmu_aborts_the_process(c_fmus):
-    proc = _child(c_fmus[("crash", "2.0")], "crash_at", 0.02)
+def test_crash_fmu_aborts_the_process(c_fmus, tmp_path):
+    proc = _child(c_fmus[("crash", "2.0")], "crash_at", 0.02, tmp_path / "x")
     out, err = proc.communicate(timeout=20)
     assert proc.returncode == -signal.SIGABRT, (proc.returncode, err)
     steps = [line for line in out.splitlines() if line.startswith("step")]
@@ -323,8 +323,8 @@ def test_crash_fmu_aborts_the_process(c_fmus):
     assert "finished" not in out
 
 
-def test_hang_fmu_blocks_in_do_step(c_fmus):
-    proc = _child(c_fmus[("hang", "2.0")], "hang_at", 0.01)
+def test_hang_fmu_blocks_in_do_step(c_fmus, tmp_path):
+    proc = _child(c_fmus[("hang", "2.0")], "hang_at", 0.01, tmp_path / "x")
     try:
         deadline = time.monotonic() + 20
         line = ""
