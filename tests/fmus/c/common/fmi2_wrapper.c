@@ -150,7 +150,10 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     size_t i;
     CHECK_ALIVE("fmi2GetReal");
     if (nvr == 0) return fmi2OK;
-    if (INST->phase == PHASE_RUN) evaluate_all(INST);
+    if (INST->phase == PHASE_INIT) {         /* initial values of calculated variables */
+        if (model_initialize(INST) != 0) return fmi2Error;
+        evaluate_all(INST);
+    } else if (INST->phase == PHASE_RUN) evaluate_all(INST);
     for (i = 0; i < nvr; i++) {
         if (vr[i] == 0 || vr[i] >= NVR || MODEL_KIND[vr[i]] == '-')
             return fail(INST, "fmi2GetReal", "unknown value reference");

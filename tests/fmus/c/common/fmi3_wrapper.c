@@ -177,7 +177,10 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
     CHECK_ALIVE("fmi3GetFloat64");
     if (nValues < nvr) return fail(INST, "fmi3GetFloat64", "nValues < nValueReferences");
     if (nvr == 0) return fmi3OK;
-    if (INST->phase == PHASE_RUN) evaluate_all(INST);
+    if (INST->phase == PHASE_INIT) {         /* initial values of calculated variables */
+        if (model_initialize(INST) != 0) return fmi3Error;
+        evaluate_all(INST);
+    } else if (INST->phase == PHASE_RUN) evaluate_all(INST);
     for (i = 0; i < nvr; i++) {
         if (vr[i] == 0) { values[i] = INST->time; continue; }
         if (vr[i] >= NVR || MODEL_KIND[vr[i]] == '-') return fail(INST, "fmi3GetFloat64", "unknown value reference");
