@@ -233,7 +233,7 @@ class ControllerLink:
         env["PYTHONPATH"] = pkg_root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         cmd = [python or sys.executable, "-m", "controller.serve", "--listen", listen,
                "--parent-pid", str(os.getpid()), "--idle-timeout", str(idle_timeout_s),
-               "--spin-us", str(server_spin_us)]
+               "--spin-us", str(server_spin_us), "--remove-dir", tmpdir]
         with open(log_path, "wb") as log:
             proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, stdin=subprocess.DEVNULL, env=env)
 

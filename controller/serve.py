@@ -157,6 +157,8 @@ def main(argv=None) -> int:
     ap.add_argument("--accept-timeout", type=float, default=30.0, help="exit if no master connects within this (s)")
     ap.add_argument("--spin-us", type=float, default=200.0, help="busy-poll time before blocking in poll() (µs)")
     ap.add_argument("--forever", action="store_true", help="serve one session after another")
+    ap.add_argument("--remove-dir", default=None,
+                    help="remove this directory at exit (the master's temp dir, in case the master died)")
     args = ap.parse_args(argv)
     if args.parent_pid is not None:
         _set_parent_death_signal()
@@ -201,6 +203,9 @@ def main(argv=None) -> int:
                 os.unlink(bound[5:])
             except OSError:
                 pass
+        if args.remove_dir:
+            import shutil
+            shutil.rmtree(args.remove_dir, ignore_errors=True)
 
 
 if __name__ == "__main__":

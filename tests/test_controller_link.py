@@ -136,12 +136,17 @@ def test_server_exits_when_master_dies(model_dict, tmp_path):
     try:
         server_pid = int(master.stdout.readline())
         assert _alive(server_pid)
+        with open(f"/proc/{server_pid}/cmdline", "rb") as fh:
+            argv = fh.read().split(b"\0")
+        tmpdir = argv[argv.index(b"--remove-dir") + 1].decode()
+        assert os.path.isdir(tmpdir)
         master.kill()
         master.wait()
         deadline = time.monotonic() + 3.0
         while _alive(server_pid) and time.monotonic() < deadline:
             time.sleep(0.05)
         assert not _alive(server_pid)
+        assert not os.path.exists(tmpdir)          # the server cleaned up the dead master's temp dir
     finally:
         if master.poll() is None:
             master.kill()
