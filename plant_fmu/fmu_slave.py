@@ -11,6 +11,8 @@ outputs only reads values stored at the end of the last step.
 """
 from __future__ import annotations
 
+import ctypes
+import functools
 import importlib
 import json
 import math
@@ -51,6 +53,34 @@ _OUTPUT_INFO = {
     "u_eff_P": ("V", "spool position of servodistributor P, in volts"),
     "u_eff_N": ("V", "spool position of servodistributor N, in volts"),
 }
+
+
+_Py_IncRef = ctypes.pythonapi.Py_IncRef
+_Py_IncRef.argtypes = [ctypes.py_object]
+_Py_IncRef.restype = None
+
+
+def _guarded(fn):
+    """Wrap an FMI entry point so that a Python exception is logged (naming the cause) and then
+    cannot corrupt memory.
+
+    pythonfmu 0.7.0's wrapper releases its references to the instance, the class and the log queue
+    when it catches an exception (``handle_py_exception`` -> ``cleanPyObject``) and releases them
+    again in ``freeInstance``: a double decref that later crashes the host's garbage collector.
+    Each exception therefore takes one extra reference to those three objects first, which turns
+    the double release into a small, harmless leak of the failed instance.
+    """
+    @functools.wraps(fn)
+    def wrapper(self, *args):
+        try:
+            return fn(self, *args)
+        except Exception as exc:
+            if not getattr(exc, "_plant_logged", False):
+                self.log(f"{self.instance_name}: {fn.__name__}: {type(exc).__name__}: {exc}", Fmi2Status.fatal)
+            for obj in (self, type(self), self.log_queue):
+                _Py_IncRef(obj)
+            raise
+    return wrapper
 
 
 class _RealU(Real):
@@ -114,6 +144,19 @@ class ElectroPneumaticPlant(Fmi2Slave):
         self._plant = None
         self._t = 0.0
 
+    # ---- guarded pass-throughs of the base class's FMI entry points ---------------------------
+    setup_experiment = _guarded(Fmi2Slave.setup_experiment)
+    enter_initialization_mode = _guarded(Fmi2Slave.enter_initialization_mode)
+    terminate = _guarded(Fmi2Slave.terminate)
+    get_real = _guarded(Fmi2Slave.get_real)
+    set_real = _guarded(Fmi2Slave.set_real)
+    get_integer = _guarded(Fmi2Slave.get_integer)
+    set_integer = _guarded(Fmi2Slave.set_integer)
+    get_boolean = _guarded(Fmi2Slave.get_boolean)
+    set_boolean = _guarded(Fmi2Slave.set_boolean)
+    get_string = _guarded(Fmi2Slave.get_string)
+    set_string = _guarded(Fmi2Slave.set_string)
+
     # ---- model description: add unit definitions ------------------------------------------
     def to_xml(self, model_options=dict()):
         from xml.etree.ElementTree import Element, SubElement
@@ -132,15 +175,18 @@ class ElectroPneumaticPlant(Fmi2Slave):
     def _parameter_values(self) -> dict:
         return {name: getattr(self, name) for name in _params.NAMES}
 
+    @_guarded
     def exit_initialization_mode(self):
         values = self._parameter_values()
         try:
             self._plant = _integ.Plant(values)
         except _params.ParameterError as exc:
             self.log(f"{self.instance_name}: {exc}", Fmi2Status.error)
+            exc._plant_logged = True
             raise
         self._outv = self._plant.out.tolist()
 
+    @_guarded
     def do_step(self, current_time, step_size):
         pl = self._plant
         u_P = self.u_P
@@ -156,6 +202,7 @@ class ElectroPneumaticPlant(Fmi2Slave):
         return True
 
     # ---- complete, bit-exact FMU state -------------------------------------------------------
+    @_guarded
     def _get_fmu_state(self):
         state = {
             "params": self._parameter_values(),
@@ -167,7 +214,10 @@ class ElectroPneumaticPlant(Fmi2Slave):
         }
         return state
 
+    @_guarded
     def _set_fmu_state(self, state):
+        if "invalid" in state:
+            raise ValueError(f"cannot restore FMU state: {state['invalid']}")
         for name, value in state["params"].items():
             setattr(self, name, value)
         self.u_P = state["u_P"]
@@ -197,6 +247,15 @@ class ElectroPneumaticPlant(Fmi2Slave):
 
     @staticmethod
     def _fmu_state_from_bytes(data: bytes):
+        """Decode a serialized state; never raises (pythonfmu cannot survive an exception here,
+        see _guarded): bad bytes give a marker that _set_fmu_state rejects."""
+        try:
+            return ElectroPneumaticPlant._decode_state(data)
+        except Exception as exc:  # noqa: BLE001
+            return {"invalid": f"{type(exc).__name__}: {exc}"}
+
+    @staticmethod
+    def _decode_state(data: bytes):
         def dec(v):
             if "f" in v:
                 return float.fromhex(v["f"])
