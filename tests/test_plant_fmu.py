@@ -278,3 +278,28 @@ def test_non_finite_input_fails_the_step_with_a_message(plant_md, plant_fmu_dir)
         inst.step(float("nan"), 0.0)
     assert any("non-finite input" in m for _, m in inst.messages)
     inst.s.freeInstance()
+
+
+def test_failed_instances_leave_the_process_healthy(plant_md, plant_fmu_dir):
+    """pythonfmu 0.7.0 double-releases its objects after a Python exception; the plant guards
+    against it. Fail several instances, collect garbage hard, then run a healthy one."""
+    import gc
+
+    keep = Instance(plant_md, plant_fmu_dir, "keep").init()
+    for i in range(8):
+        bad = Instance(plant_md, plant_fmu_dir, f"bad{i}", params={"M": -1.0})
+        with pytest.raises(Exception):
+            bad.s.exitInitializationMode()
+        bad.s.freeInstance()
+        del bad
+        gc.collect()
+    for _ in range(3):
+        gc.collect()
+    ok = Instance(plant_md, plant_fmu_dir, "ok").init()
+    ref = Plant()
+    for k in range(50):
+        ok.step(*_u(k))
+        ref.step(*_u(k), H)
+    assert np.array_equal(ok.get(), ref.out)
+    ok.free()
+    keep.free()
