@@ -60,6 +60,9 @@ class FlowTable:
             raise ValueError(f"{path}: rows do not form a full {nu} x {nr} grid")
         order = np.lexsort((data[:, 1], data[:, 0]))
         data = data[order]
+        if not (np.array_equal(data[:, 0].reshape(nu, nr), np.repeat(u[:, None], nr, axis=1))
+                and np.array_equal(data[:, 1].reshape(nu, nr), np.repeat(ratio[None, :], nu, axis=0))):
+            raise ValueError(f"{path}: rows do not form a full {nu} x {nr} grid (duplicates or gaps)")
         qm_S = data[:, 2].reshape(nu, nr)
         qm_E = data[:, 3].reshape(nu, nr)
         if ratio[0] != 0.0 or ratio[-1] != 1.0:

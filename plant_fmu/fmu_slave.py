@@ -47,7 +47,8 @@ _OUTPUT_INFO = {
     "T_P": ("K", "gas temperature in chamber P"),
     "T_N": ("K", "gas temperature in chamber N"),
     "F_pneumatic": ("N", "pneumatic force S*(p_P - p_N)"),
-    "F_friction": ("N", "total friction force on the carriage (LuGre + viscous)"),
+    "F_friction": ("N", "total friction force on the carriage (LuGre + viscous), as subtracted "
+                        "in eq. 25: > 0 opposes motion towards +y"),
     "qm_P": ("kg/s", "net mass flow into chamber P"),
     "qm_N": ("kg/s", "net mass flow into chamber N"),
     "u_eff_P": ("V", "spool position of servodistributor P, in volts"),
