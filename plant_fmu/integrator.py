@@ -8,8 +8,8 @@ State vector x (11 entries, SI):
     8 y [m]     9 v [m/s]  10 z [m]                            carriage and LuGre bristle (eq. 25)
 
 ``do_step`` advances x over one communication step h with fixed-step classical RK4 and at least
-``n_substeps`` sub-steps (more when the LuGre bristle equation is stiff at high speed), all in one
-jitted call with no allocation. The input voltages are held constant over the step (zero-order
+``n_substeps`` sub-steps per millisecond (more when the plant is stiff, e.g. the LuGre bristle
+equation at high speed), all in one jitted call with no allocation. The input voltages are held constant over the step (zero-order
 hold), so the right-hand side is smooth inside a step. The result depends only on (x, inputs, h,
 parameters), which makes FMU state restore bit-exact.
 """
@@ -114,12 +114,12 @@ N_PRM = P.N_PARAMS + 1
 def n_substeps_for(x, h, prm):
     """Number of RK4 sub-steps for a step of size h [s] from state x.
 
-    At least n_substeps; more when the estimated fastest rate lam [1/s] of the linearised plant
-    asks for it (h/n*lam <= 1.6, inside RK4's stability interval of 2.78). lam sums the LuGre
+    At least n_substeps per millisecond of h; more when the estimated fastest rate lam [1/s] of
+    the linearised plant asks for it (h/n*lam <= 1.6, inside RK4's stability interval of 2.78). lam sums the LuGre
     bristle rate sigma0*|v|/F_c, the bristle oscillation and damping, the laminar valve flow
     against the chamber capacity, and the end-stop contact when near a stop.
     """
-    n_min = int(prm[P.I_n_substeps])
+    n_min = int(math.ceil(prm[P.I_n_substeps] * h / 1e-3 - 1e-9))  # n_substeps per millisecond
     M = prm[P.I_M]
     sigma0 = prm[P.I_sigma0]
     v = abs(x[IX_V])
@@ -137,6 +137,8 @@ def n_substeps_for(x, h, prm):
     if d > 0.0:
         lam += math.sqrt(prm[P.I_K_stop] / M) + prm[P.I_B_stop] * d / M
     n = int(math.ceil(h * lam / 1.6))
+    if n_min < 1:
+        n_min = 1
     return n if n > n_min else n_min
 
 

@@ -46,7 +46,8 @@ DEFAULTS: dict[str, tuple[float, str, str]] = {
     "u_max": (10.0, "V", "input voltage saturation"),
     "flow_scale": (1.0, "1", "multiplier on the valve flow table (0 = valves shut, for tests)"),
     # --- numerics
-    "n_substeps": (10.0, "1", "minimum RK4 sub-steps per doStep (more are taken automatically when stiff)"),
+    "n_substeps": (10.0, "1", "minimum RK4 sub-steps per millisecond of doStep "
+                              "(more are taken automatically when stiff)"),
 }
 
 NAMES: tuple[str, ...] = tuple(DEFAULTS)
