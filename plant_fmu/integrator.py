@@ -9,9 +9,9 @@ State vector x (11 entries, SI):
 
 ``do_step`` advances x over one communication step h with fixed-step classical RK4 and at least
 ``n_substeps`` sub-steps per millisecond (more when the plant is stiff, e.g. the LuGre bristle
-equation at high speed), all in one jitted call with no allocation. The input voltages are held constant over the step (zero-order
-hold), so the right-hand side is smooth inside a step. The result depends only on (x, inputs, h,
-parameters), which makes FMU state restore bit-exact.
+equation at high speed), all in one jitted call with no allocation. The input voltages are held
+constant over the step (zero-order hold), so the right-hand side is smooth inside a step. The
+result depends only on (x, inputs, h, parameters), which makes FMU state restore bit-exact.
 """
 from __future__ import annotations
 
