@@ -23,6 +23,7 @@ examples:
   cosim validate scenarios/nominal.yaml
   cosim design scenarios/nominal.yaml --json
   cosim build-plant && cosim inspect build/ElectroPneumaticPlant.fmu
+  cosim sweep scenarios/sweep_mass.yaml --workers 2
 
 exit codes: 0 ok, 1 acceptance criteria failed, 2 usage/input error, 3 simulation fault, 130 Ctrl-C
 """
@@ -80,6 +81,20 @@ def _parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("build-plant", help="build the plant FMU (build/ElectroPneumaticPlant.fmu)")
     b.add_argument("--out", metavar="PATH", help="output .fmu path")
+
+    w = sub.add_parser("sweep", help="run a campaign over parameters (local processes or Dask)",
+                       description="Expand SWEEP.yaml into runs, run them in parallel and write "
+                                   "OUT/<sweep>/{runs.csv,summary.md,passrate.csv,figures/}; runs already "
+                                   "complete are skipped. Exit 1 if any run failed.")
+    w.add_argument("sweep", metavar="SWEEP", help="sweep YAML file (docs/sweeps.md)")
+    w.add_argument("--workers", type=int, metavar="N", help="worker processes (default: CPU count)")
+    w.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster: tcp://host:8786, or "
+                                                            "'local' for a LocalCluster of N workers")
+    w.add_argument("--out", default="results", metavar="DIR", help="results folder (default: results)")
+    w.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a field of the base scenario for every run (repeatable)")
+    w.add_argument("--no-resume", action="store_true", help="run every run again, even those complete")
+    w.add_argument("--quiet", action="store_true", help="no progress bar")
 
     s = sub.add_parser("schema", help="print the JSON Schema of scenario files")
     s.add_argument("--out", metavar="PATH", help="write to PATH instead of printing")
@@ -208,8 +223,22 @@ def cmd_compare(args) -> int:
                    progress=not args.quiet, save_reference_dir=args.save_reference)
 
 
+def cmd_sweep(args) -> int:
+    from .sweep import load_sweep, run_sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise CosimError("--workers must be at least 1")
+    sw = load_sweep(args.sweep, args.overrides)
+    res = run_sweep(sw, out=args.out, workers=args.workers, scheduler=args.scheduler,
+                    progress=not args.quiet, resume=not args.no_resume)
+    print(f"sweep {sw.name}: {len(res.rows)} runs ({res.n_skipped} reused, {res.n_failed} failed) in "
+          f"{res.wall_time_s:.1f} s; results: {res.directory / 'runs.csv'}, {res.directory / 'summary.md'}")
+    return 0 if res.n_failed == 0 else 1
+
+
 _COMMANDS = {"run": cmd_run, "validate": cmd_validate, "design": cmd_design, "inspect": cmd_inspect,
-             "build-plant": cmd_build_plant, "schema": cmd_schema, "compare": cmd_compare}
+             "build-plant": cmd_build_plant, "schema": cmd_schema, "compare": cmd_compare,
+             "sweep": cmd_sweep}
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -1,0 +1,836 @@
+"""Campaigns: sweep files, their expansion into runs, and one runner for local processes and Dask.
+
+A sweep file names a base scenario, the parameters to vary (grids, lists, or seeded random
+distributions), the controllers and the metrics to collect (docs/sweeps.md). It is validated as
+strictly as a scenario: errors name the file, the line and the field path.
+
+One code path runs every sweep: :func:`expand` builds a list of :class:`RunTask` (a fully resolved
+scenario dict, a controller name and a content-hash key), and :func:`run_sweep` submits them through a
+tiny executor interface with two implementations, local worker processes
+(:class:`LocalExecutor`, ``concurrent.futures``) and a Dask distributed cluster
+(:class:`DaskExecutor`). Each task runs :func:`cosim.master.run_one` into
+``OUT/<sweep>/runs/<key>/<controller>/`` in a worker and returns a small dict; the parent writes
+``OUT/<sweep>/runs.csv`` (atomically, sorted by run index) as results arrive. A run whose
+``result.json`` says ``ok`` is skipped when the same sweep runs again.
+
+>>> from cosim.sweep import load_sweep, run_sweep
+>>> res = run_sweep(load_sweep("scenarios/sweep_mass.yaml"), out="results", workers=2)
+>>> df = res.dataframe()            # pandas DataFrame of runs.csv
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import hashlib
+import itertools
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Union
+
+from pydantic import Field, ValidationError, field_validator, model_validator
+
+from .errors import CosimError, ScenarioError
+from .scenario import (METRIC_NAMES, _clean_loc, _line_of, _loc_to_path, _Strict, apply_overrides,
+                       load_yaml, parse_scenario)
+
+#: metrics that depend on the machine's load, not on the settings: kept in runs.csv, left out of
+#: "identical results" comparisons
+WALL_TIME_COLUMNS = ("wall_time_s", "realtime_factor", "task_time_s")
+
+#: fields every sweep run gets before the sweep's own ``set``
+SWEEP_DEFAULT_SET = {"record.plots": False, "record.mat": False}
+
+
+# -- schema ------------------------------------------------------------------------------------------
+
+class GridSpec(_Strict):
+    """Evenly spaced values from start to stop (inclusive): give ``num`` or ``step``."""
+
+    start: float
+    stop: float
+    num: int | None = Field(None, ge=1, le=10_000)
+    step: float | None = Field(None, gt=0)
+
+    @model_validator(mode="after")
+    def _one(self):
+        if (self.num is None) == (self.step is None):
+            raise ValueError("give exactly one of 'num' or 'step'")
+        if self.step is not None:
+            n = (self.stop - self.start) / self.step
+            if n < 0:
+                raise ValueError("stop must not be below start with a positive step")
+            if abs(n - round(n)) > 1e-9 * max(1.0, abs(n)):
+                raise ValueError("(stop - start) must be a whole number of steps")
+        return self
+
+    def values(self) -> list[float]:
+        n = self.num if self.num is not None else int(round((self.stop - self.start) / self.step)) + 1
+        if n == 1:
+            return [_clean(self.start)]
+        return [_clean(self.start + (self.stop - self.start) * i / (n - 1)) for i in range(n)]
+
+
+class Distribution(_Strict):
+    """A seeded random distribution: uniform [low, high], normal (mean, std, optionally truncated to
+    [low, high] by redrawing), log-uniform [low, high] (low > 0)."""
+
+    distribution: Literal["uniform", "normal", "log-uniform"]
+    low: float | None = None
+    high: float | None = None
+    mean: float | None = None
+    std: float | None = Field(None, gt=0)
+
+    @model_validator(mode="after")
+    def _check(self):
+        d = self.distribution
+        if d in ("uniform", "log-uniform"):
+            if self.low is None or self.high is None:
+                raise ValueError(f"{d} needs 'low' and 'high'")
+            if self.mean is not None or self.std is not None:
+                raise ValueError(f"{d} takes 'low' and 'high' only")
+            if d == "log-uniform" and self.low <= 0:
+                raise ValueError("log-uniform needs low > 0")
+        else:
+            if self.mean is None or self.std is None:
+                raise ValueError("normal needs 'mean' and 'std'")
+        if self.low is not None and self.high is not None and not self.low < self.high:
+            raise ValueError("low must be below high")
+        if d == "normal" and ((self.low is not None and self.mean < self.low)
+                              or (self.high is not None and self.mean > self.high)):
+            raise ValueError("the mean must lie within [low, high]")
+        return self
+
+    def sample(self, rng, n: int) -> list[float]:
+        out = []
+        for _ in range(n):
+            if self.distribution == "uniform":
+                x = rng.uniform(self.low, self.high)
+            elif self.distribution == "log-uniform":
+                x = math.exp(rng.uniform(math.log(self.low), math.log(self.high)))
+            else:
+                for _ in range(10_000):
+                    x = rng.normal(self.mean, self.std)
+                    if (self.low is None or x >= self.low) and (self.high is None or x <= self.high):
+                        break
+            out.append(_clean(float(x)))
+        return out
+
+
+class ParameterSpec(_Strict):
+    """One varied field: exactly one of ``values`` (a list), ``grid`` or ``distribution``."""
+
+    values: list[Any] | None = Field(None, min_length=1)
+    grid: GridSpec | None = None
+    distribution: Literal["uniform", "normal", "log-uniform"] | None = None
+    low: float | None = None
+    high: float | None = None
+    mean: float | None = None
+    std: float | None = None
+
+    @field_validator("values")
+    @classmethod
+    def _numbers(cls, v):
+        """YAML 1.1 reads 5.0e4 (no exponent sign) as a string: take such strings as numbers."""
+        if v is None:
+            return v
+        out = []
+        for x in v:
+            if isinstance(x, str):
+                try:
+                    x = float(x)
+                except ValueError:
+                    pass
+            out.append(x)
+        return out
+
+    @model_validator(mode="after")
+    def _one(self):
+        kinds = [k for k in ("values", "grid", "distribution") if getattr(self, k) is not None]
+        if len(kinds) != 1:
+            raise ValueError("give exactly one of 'values', 'grid' or 'distribution'")
+        if self.distribution is None and any(getattr(self, k) is not None for k in ("low", "high", "mean", "std")):
+            raise ValueError("low, high, mean and std belong to a 'distribution'")
+        if self.distribution is not None:
+            Distribution(distribution=self.distribution, low=self.low, high=self.high, mean=self.mean,
+                         std=self.std)
+        return self
+
+    @property
+    def random(self) -> bool:
+        return self.distribution is not None
+
+    def dist(self) -> Distribution:
+        return Distribution(distribution=self.distribution, low=self.low, high=self.high, mean=self.mean,
+                            std=self.std)
+
+    def fixed_values(self) -> list:
+        return list(self.values) if self.values is not None else self.grid.values()
+
+
+class SweepSpec(_Strict):
+    """A campaign over one base scenario."""
+
+    name: str = Field(..., pattern=r"^[A-Za-z0-9_.-]+$", description="results folder OUT/<name>")
+    description: str = ""
+    base: str = Field(..., description="the base scenario file, relative to the sweep file")
+    controllers: list[str] | None = Field(None, min_length=1,
+                                          description="controllers of the base scenario to run (default: all)")
+    set: dict[str, Any] = Field(default_factory=dict,
+                                description="fixed overrides for every run, field path -> value")
+    parameters: dict[str, ParameterSpec] = Field(
+        ..., min_length=1, description="field path (as for --set, e.g. plant.parameters.M) -> what to vary")
+    samples: int | None = Field(None, ge=1, le=100_000,
+                                description="Monte Carlo draws (needed when a parameter has a distribution)")
+    seed: int = Field(0, ge=0, description="sweep seed: random draws and each run's scenario seed derive from it")
+    metrics: list[Literal[METRIC_NAMES]] | None = Field(  # type: ignore[valid-type]
+        None, min_length=1, description="metrics to collect and plot (default: all)")
+
+    @model_validator(mode="after")
+    def _samples(self):
+        rand = [k for k, p in self.parameters.items() if p.random]
+        if rand and self.samples is None:
+            raise ValueError(f"'samples' is needed for the random parameters ({', '.join(rand)})")
+        if not rand and self.samples is not None:
+            raise ValueError("'samples' applies only when a parameter has a distribution")
+        return self
+
+
+def _clean(x: float) -> float:
+    """Round to 12 significant digits so that grids hit their decimal values (1.8, not 1.7999...)."""
+    return float(f"{x:.12g}")
+
+
+# -- loading -----------------------------------------------------------------------------------------
+
+@dataclass
+class Sweep:
+    spec: SweepSpec
+    source: str
+    base_path: Path
+    base_data: dict          # the base scenario's YAML data with the sweep's fixed overrides applied
+    controllers: list[str]
+    metrics: list[str]
+    criteria: dict           # controller -> {metric: {min, max}} from the base scenario
+    tasks: list["RunTask"] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+
+@dataclass
+class RunTask:
+    index: int               # run index: point index * n_controllers + controller index
+    point: int               # parameter point (both controllers of a point share its seed)
+    controller: str
+    params: dict             # field path -> value
+    seed: int
+    data: dict               # the fully resolved scenario data
+    source: str
+    base_dir: str
+    key: str = ""
+
+
+def _where(source: str, node, loc) -> str:
+    line = _line_of(node, loc) if node is not None else None
+    return f"{source}:{line}" if line else source
+
+
+def parse_sweep(data: Any, source: str, node=None) -> SweepSpec:
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{source}: a sweep must be a YAML mapping at the top level")
+    try:
+        return SweepSpec.model_validate(data)
+    except ValidationError as e:
+        err = e.errors()[0]
+        loc = _clean_loc(err["loc"])
+        # parameter paths contain dots: keep them as one segment in the message
+        path = _loc_to_path(loc) or "(top level)"
+        msg = "unknown field" if err["type"] == "extra_forbidden" else err["msg"]
+        if msg.startswith("Value error, "):
+            msg = msg[len("Value error, "):]
+        more = f" (and {len(e.errors()) - 1} more)" if len(e.errors()) > 1 else ""
+        raise ScenarioError(f"{_where(source, node, loc)}: {path}: {msg}{more}") from None
+
+
+def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
+    """Load and validate a sweep file and its base scenario; expand it into run tasks.
+
+    ``overrides`` (``KEY=VALUE``, as ``cosim run --set``) apply to the base scenario of every run,
+    after the sweep's own ``set``."""
+    path = Path(path)
+    _, data, node = load_yaml(path)
+    spec = parse_sweep(data, str(path), node)
+    base_path = (path.parent / spec.base)
+    if not base_path.is_file():
+        raise ScenarioError(f"{_where(str(path), node, ('base',))}: base: scenario file not found: {base_path}")
+    _, base_data, base_node = load_yaml(base_path)
+    if not isinstance(base_data, dict):
+        raise ScenarioError(f"{base_path}: a scenario must be a YAML mapping at the top level")
+    # the base itself must be valid
+    base_sc = parse_scenario(base_data, str(base_path), base_node, base_dir=base_path.parent)
+    fixed = {**SWEEP_DEFAULT_SET, **spec.set}
+    sets = [f"{k}={json.dumps(v)}" for k, v in fixed.items()] + list(overrides or [])
+    try:
+        base_data = apply_overrides(base_data, sets, f"{path}: set")
+    except ScenarioError as e:
+        raise ScenarioError(f"{_where(str(path), node, ('set',))}: set: {e}") from None
+    names = [c.name for c in base_sc.controllers]
+    if not names:
+        raise ScenarioError(f"{base_path}: a sweep's base scenario needs controllers")
+    ctrls = spec.controllers or names
+    for i, c in enumerate(ctrls):
+        if c not in names:
+            raise ScenarioError(f"{_where(str(path), node, ('controllers', i))}: controllers[{i}]: "
+                                f"'{c}' is not a controller of {base_path.name} (available: {', '.join(names)})")
+    criteria = {c.name: {m: cr.model_dump(exclude_none=True) for m, cr in c.criteria.items()}
+                for c in base_sc.controllers if c.name in ctrls}
+    sw = Sweep(spec, str(path), base_path, base_data, list(ctrls),
+               list(spec.metrics or METRIC_NAMES), criteria)
+    _check_paths(sw, node, base_sc)
+    sw.tasks = expand(sw, node)
+    return sw
+
+
+def _check_paths(sw: Sweep, node, base_sc) -> None:
+    """Catch misspelt parameter paths that apply_overrides would silently create."""
+    for key in sw.spec.parameters:
+        parts = key.split(".")
+        if parts[:2] == ["plant", "parameters"] and len(parts) == 3 and base_sc.plant.fmu == "builtin" \
+                and not base_sc.plant.parameter_map:
+            from plant_fmu.parameters import DEFAULTS
+
+            if parts[2] not in DEFAULTS:
+                raise ScenarioError(f"{_where(sw.source, node, ('parameters', key))}: parameters.{key}: "
+                                    f"'{parts[2]}' is not a parameter of the built-in plant "
+                                    f"(known: {', '.join(DEFAULTS)})")
+
+
+def run_seed(sweep_seed: int, point: int) -> int:
+    """The scenario seed of a parameter point: a stable hash of (sweep seed, point index), < 2**31."""
+    h = hashlib.sha256(f"cosim-sweep:{sweep_seed}:{point}".encode()).digest()
+    return int.from_bytes(h[:4], "big") >> 1
+
+
+def points(spec: SweepSpec) -> list[dict]:
+    """The parameter points: the Cartesian product of the fixed (values/grid) parameters, in file
+    order with the last varying fastest, times ``samples`` seeded random draws of the others."""
+    import numpy as np
+
+    fixed = [(k, p.fixed_values()) for k, p in spec.parameters.items() if not p.random]
+    rand = [(k, p.dist()) for k, p in spec.parameters.items() if p.random]
+    grid = [dict(zip([k for k, _ in fixed], combo)) for combo in itertools.product(*[v for _, v in fixed])] \
+        if fixed else [{}]
+    if not rand:
+        return grid
+    rng = np.random.Generator(np.random.PCG64(spec.seed))
+    draws = {k: d.sample(rng, spec.samples) for k, d in rand}  # parameter by parameter, in file order
+    out = []
+    for g in grid:
+        for s in range(spec.samples):
+            out.append({**g, **{k: draws[k][s] for k, _ in rand}})
+    return out
+
+
+def expand(sw: Sweep, node=None) -> list[RunTask]:
+    """Resolve every (point, controller) into a validated scenario; one RunTask each."""
+    tasks = []
+    for ip, pt in enumerate(points(sw.spec)):
+        seed = run_seed(sw.spec.seed, ip)
+        sets = [f"{k}={json.dumps(v)}" for k, v in pt.items()] + [f"seed={seed}", f"name={sw.name}"]
+        try:
+            data = apply_overrides(sw.base_data, sets, sw.source)
+        except ScenarioError as e:
+            raise ScenarioError(f"{_where(sw.source, node, ('parameters',))}: parameters: {e}") from None
+        where = f"{sw.source}: point {ip} ({', '.join(f'{k}={v}' for k, v in pt.items())}) of {sw.base_path}"
+        try:
+            sc = parse_scenario(data, where, None, base_dir=sw.base_path.parent)
+        except ScenarioError as e:
+            raise ScenarioError(str(e)) from None
+        resolved = sc.model_dump(mode="json", exclude_none=True)
+        for ic, ctrl in enumerate(sw.controllers):
+            t = RunTask(index=ip * len(sw.controllers) + ic, point=ip, controller=ctrl, params=dict(pt),
+                        seed=seed, data=data, source=str(sw.base_path),
+                        base_dir=str(sw.base_path.parent.resolve()))
+            t.key = run_key(resolved, ctrl)
+            tasks.append(t)
+    return tasks
+
+
+def run_key(resolved: dict, controller: str) -> str:
+    """Content hash of a run's settings: the validated scenario with its defaults filled in (unset
+    optional fields, the name and the description left out) and the controller's name. The plant
+    FMU's sha256 is checked separately on resume (a rebuilt plant re-runs everything)."""
+    data = {k: v for k, v in resolved.items() if k not in ("name", "description")}
+    blob = json.dumps({"scenario": data, "controller": controller}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+# -- one run, in a worker ---------------------------------------------------------------------------
+
+def execute_task(task: dict) -> dict:
+    """Run one task (a dict form of RunTask plus ``runs_dir``); never raises for a failed run.
+
+    Writes ``runs_dir/<key>/result.json`` when the run finished (ok or failed) and returns the same
+    small dict: key, status ("ok" | "failed" | "interrupted"), error, metrics, criteria, timings."""
+    global _BUSY
+    t0 = time.perf_counter()
+    from .recording import sanitize, write_json_atomic
+
+    runs_dir = Path(task["runs_dir"])
+    out = {"key": task["key"], "index": task["index"], "controller": task["controller"], "status": "failed",
+           "error": None, "metrics": {}, "criteria": {}, "pid": os.getpid()}
+    _BUSY = True
+    try:
+        from .api import _factory
+        from .master import run_one
+
+        sc = parse_scenario(task["data"], task["source"], None, base_dir=Path(task["base_dir"]))
+        sc.name = task["key"]
+        sc._source = task["source"]  # type: ignore[attr-defined]
+        sc._sha256 = task["key"]  # type: ignore[attr-defined]
+        spec = next(c for c in sc.controllers if c.name == task["controller"])
+        if task.get("reuse_controller", True) and spec.kind in ("ism", "cf") and spec.transport == "unix":
+            spin = float(task.get("spin_us", 0.0))
+            factory = lambda: _controller_server(spin).connect(sc, spec)  # noqa: E731
+        else:
+            factory = _factory(sc, task["controller"])
+        res = run_one(sc, task["controller"], factory, runs_dir, progress=False)
+        out["status"] = "ok"
+        out["fmu_sha256"] = _manifest_fmu_sha(res.directory)
+        out["metrics"] = res.metrics
+        out["criteria"] = {c["metric"]: bool(c["passed"]) for c in res.criteria}
+    except KeyboardInterrupt:
+        out["status"] = "interrupted"
+        out["error"] = "interrupted"
+        return out
+    except Exception as e:  # a failed run is a result, not a crash of the sweep
+        out["error"] = " ".join(str(e).split()) or type(e).__name__
+        res = getattr(e, "result", None)
+        if res is not None:
+            out["metrics"] = res.metrics
+    finally:
+        _BUSY = False
+
+    out["task_time_s"] = time.perf_counter() - t0
+    d = runs_dir / task["key"]
+    d.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(d / "result.json", sanitize(out))
+    return out
+
+
+class ControllerServer:
+    """A long-lived controller process for one worker (thread): ``python -m controller.serve
+    --forever`` on a private Unix socket. Each run connects with ControllerLink.connect and sends
+    its own configuration (HELLO), so the controller still runs in its own OS process, freshly
+    configured, but the interpreter start and imports are paid once per worker instead of once per
+    run. A server that died (a controller crash ends it) is started again on the next run."""
+
+    def __init__(self, spin_us: float = 0.0):
+        self.spin_us = spin_us
+        self.proc = None
+        self.address = None
+        self.tmpdir = None
+
+    def ensure(self, timeout_s: float = 30.0) -> str:
+        import select
+        import subprocess
+        import sys
+        import tempfile
+
+        if self.proc is not None and self.proc.poll() is None:
+            return self.address
+        self.stop()
+        self.tmpdir = tempfile.mkdtemp(prefix="ctl-sweep-")
+        pkg_root = str(Path(__import__("controller").__file__).resolve().parents[1])
+        env = dict(os.environ)
+        env["PYTHONPATH"] = pkg_root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        cmd = [sys.executable, "-m", "controller.serve", "--listen", f"unix:{self.tmpdir}/ctl.sock", "--forever",
+               "--parent-pid", str(os.getpid()), "--spin-us", str(self.spin_us), "--remove-dir", self.tmpdir]
+        with open(os.path.join(self.tmpdir, "stderr.log"), "wb") as log:
+            self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, stdin=subprocess.DEVNULL,
+                                         env=env)
+        line, deadline, fd = b"", time.monotonic() + timeout_s, self.proc.stdout.fileno()
+        while not line.endswith(b"\n"):
+            left = deadline - time.monotonic()
+            r = select.select([fd], [], [], max(left, 0))[0] if left > 0 else []
+            chunk = os.read(fd, 4096) if r else b""
+            if not chunk:
+                self.stop()
+                raise CosimError("controller server: did not start (no LISTENING line)")
+            line += chunk
+        self.proc.stdout.close()
+        text = line.decode().strip()
+        if not text.startswith("LISTENING "):
+            self.stop()
+            raise CosimError(f"controller server: unexpected output {text!r}")
+        self.address = text.split(" ", 1)[1]
+        return self.address
+
+    def connect(self, sc, spec):
+        from controller.link import ControllerError, ControllerLink
+
+        from .controllers import controller_config
+
+        cfg = controller_config(sc, spec)
+        for attempt in (0, 1):
+            address = self.ensure()
+            try:
+                return ControllerLink.connect(address, cfg, timeout_s=spec.timeout_s, spin_us=self.spin_us)
+            except ControllerError as e:
+                if attempt or (self.proc is not None and self.proc.poll() is None):
+                    raise CosimError(str(e)) from None
+                self.stop()  # the server had died: start a new one, once
+
+    def stop(self) -> None:
+        import shutil
+
+        if self.proc is not None:
+            if self.proc.poll() is None:
+                self.proc.terminate()
+                try:
+                    self.proc.wait(2.0)
+                except Exception:
+                    self.proc.kill()
+            self.proc = None
+        if self.tmpdir:
+            shutil.rmtree(self.tmpdir, ignore_errors=True)
+            self.tmpdir = None
+
+
+_SERVERS: dict = {}
+
+
+def _controller_server(spin_us: float = 0.0) -> ControllerServer:
+    import threading
+
+    key = (os.getpid(), threading.get_ident())
+    if key not in _SERVERS or _SERVERS[key].spin_us != spin_us:
+        if key in _SERVERS:
+            _SERVERS[key].stop()
+        _SERVERS[key] = ControllerServer(spin_us)
+    return _SERVERS[key]
+
+
+def link_spin_us(workers: int, executor_kind: str) -> float:
+    """Busy-poll time of the controller link. Spinning halves the round trip when every process has
+    a core of its own, but a run is two processes (master and controller): with more than
+    cpu_count / 2 local workers, or on Dask (cores unknown), spinning processes would steal each
+    other's cores, so the link blocks instead."""
+    from controller.link import DEFAULT_SPIN_US
+
+    if executor_kind == "local" and 2 * workers <= (os.cpu_count() or 1):
+        return DEFAULT_SPIN_US
+    return 0.0
+
+
+def _manifest_fmu_sha(run_dir) -> str | None:
+    try:
+        return json.loads((Path(run_dir) / "manifest.json").read_text())["fmu"]["sha256"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+_BUSY = False
+
+
+def _on_sigint(signum, frame):  # pragma: no cover - runs in workers
+    if _BUSY:
+        raise KeyboardInterrupt  # run_one stops cleanly; execute_task reports "interrupted"
+    os._exit(130)  # an idle worker just leaves, without a traceback
+
+
+def _warm_worker() -> None:  # pragma: no cover - runs in workers
+    """Process initializer: import the heavy modules once per worker process; Ctrl-C handling."""
+    import signal
+
+    import numpy  # noqa: F401
+
+    from . import api, master  # noqa: F401
+
+    signal.signal(signal.SIGINT, _on_sigint)
+
+
+# -- executors --------------------------------------------------------------------------------------
+
+class LocalExecutor:
+    """Local worker processes (concurrent.futures). Workers are long-lived (numba code and imports stay
+    warm) and recycled every ``recycle`` runs, which bounds pythonfmu's per-instance leak. The
+    'forkserver' start method keeps workers free of the parent's threads and ends them with
+    os._exit, without interpreter finalisation."""
+
+    kind = "local"
+
+    def __init__(self, workers: int, recycle: int = 100):
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.workers = workers
+        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("forkserver"),
+                                         initializer=_warm_worker, max_tasks_per_child=recycle)
+
+    def submit(self, fn, arg):
+        return self._pool.submit(fn, arg)
+
+    def as_completed(self, futures):
+        from concurrent.futures import as_completed
+
+        return as_completed(futures)
+
+    def shutdown(self, cancel: bool = False) -> None:
+        if cancel:
+            procs = list(getattr(self._pool, "_processes", {}).values())
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            for p in procs:  # our own worker processes: do not wait for a run to finish
+                if p.is_alive():
+                    p.terminate()
+            for p in procs:
+                p.join(5)
+        else:
+            self._pool.shutdown(wait=True)
+
+
+class DaskExecutor:
+    """A Dask distributed cluster: an existing scheduler (``tcp://host:8786``) or, with
+    ``address='local'``, a LocalCluster of ``workers`` processes with one thread each."""
+
+    kind = "dask"
+
+    def __init__(self, address: str, workers: int):
+        try:
+            from dask.distributed import Client, LocalCluster
+        except ImportError:
+            raise CosimError("--scheduler needs Dask: pip install 'dask[distributed]'") from None
+        self._cluster = None
+        try:
+            if address == "local":
+                self._cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                             dashboard_address=None)
+                self.client = Client(self._cluster)
+            else:
+                self.client = Client(address, timeout="20s")
+        except OSError as e:
+            raise CosimError(f"--scheduler {address}: cannot connect: {e}") from None
+        self.workers = len(self.client.scheduler_info().get("workers", {})) or workers
+
+    def submit(self, fn, arg):
+        return self.client.submit(fn, arg, key=f"cosim-run-{arg['key']}-{arg['index']}", pure=False)
+
+    def as_completed(self, futures):
+        from dask.distributed import as_completed
+
+        return as_completed(futures)
+
+    def shutdown(self, cancel: bool = False) -> None:
+        try:
+            self.client.close()
+        finally:
+            if self._cluster is not None:
+                self._cluster.close()
+
+
+def make_executor(workers: int | None = None, scheduler: str | None = None):
+    workers = workers or max(1, os.cpu_count() or 1)
+    if scheduler:
+        return DaskExecutor(scheduler, workers)
+    return LocalExecutor(workers)
+
+
+# -- the runner -------------------------------------------------------------------------------------
+
+@dataclass
+class SweepResult:
+    name: str
+    directory: Path
+    rows: list[dict]
+    n_run: int
+    n_skipped: int
+    n_failed: int
+    wall_time_s: float
+    workers: int
+    executor: str
+    interrupted: bool = False
+
+    @property
+    def csv(self) -> Path:
+        return self.directory / "runs.csv"
+
+    def dataframe(self):
+        """runs.csv as a pandas DataFrame (one row per run)."""
+        return read_runs(self.directory)
+
+    @property
+    def ok(self) -> bool:
+        return self.n_failed == 0 and not self.interrupted
+
+
+def read_runs(directory: str | Path):
+    """OUT/<sweep>/runs.csv (or a runs.csv path) as a pandas DataFrame."""
+    import pandas as pd
+
+    p = Path(directory)
+    return pd.read_csv(p if p.suffix == ".csv" else p / "runs.csv")
+
+
+def columns(sw: Sweep) -> list[str]:
+    crits = sorted({m for c in sw.criteria.values() for m in c})
+    return (["run", "point", "controller", "status", "seed", "key"] + list(sw.spec.parameters)
+            + list(METRIC_NAMES) + ["passed"] + [f"pass.{m}" for m in crits] + ["task_time_s", "error"])
+
+
+def make_row(sw: Sweep, t: RunTask, res: dict) -> dict:
+    row = {"run": t.index, "point": t.point, "controller": t.controller, "status": res["status"],
+           "seed": t.seed, "key": t.key, **t.params}
+    m = res.get("metrics") or {}
+    for name in METRIC_NAMES:
+        v = m.get(name)
+        row[name] = math.nan if v is None else v
+    crits = res.get("criteria") or {}
+    ok = res["status"] == "ok"
+    mine = sw.criteria.get(t.controller, {})
+    row["passed"] = ok and all(bool(crits.get(c, False)) for c in mine)
+    for c in sorted({x for cc in sw.criteria.values() for x in cc}):
+        row[f"pass.{c}"] = (ok and bool(crits.get(c, False))) if c in mine else ""
+    row["task_time_s"] = res.get("task_time_s", math.nan)
+    row["error"] = res.get("error") or ""
+    return row
+
+
+def write_runs_csv(path: Path, cols: list[str], rows: list[dict]) -> None:
+    """Write the rows sorted by run index, atomically (a reader never sees half a file)."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
+        w.writeheader()
+        for r in sorted(rows, key=lambda r: r["run"]):
+            w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
+    os.replace(tmp, path)
+
+
+def _completed(runs_dir: Path, key: str, fmu_sha: str | None) -> dict | None:
+    """The stored result of a run that finished ok with the same plant FMU, else None."""
+    p = runs_dir / key / "result.json"
+    try:
+        res = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+    if res.get("status") != "ok" or (fmu_sha is not None and res.get("fmu_sha256") != fmu_sha):
+        return None
+    return res
+
+
+def _plant_sha(t: RunTask, cache: dict) -> str | None:
+    """sha256 of the plant FMU a task will load (the built-in one is built first if stale)."""
+    from .fmu import sha256_file
+
+    fmu = t.data.get("plant", {}).get("fmu", "builtin")
+    if fmu == "builtin":
+        from plant_fmu.build import DEFAULT_FMU_PATH, ensure_fmu
+
+        path = Path(DEFAULT_FMU_PATH).resolve()
+        if path not in cache:
+            ensure_fmu(DEFAULT_FMU_PATH)  # once, here, rather than racing in every worker
+    else:
+        path = Path(fmu) if Path(fmu).is_absolute() else Path(t.base_dir) / fmu
+    if path not in cache:
+        cache[path] = sha256_file(path) if path.is_file() else None
+    return cache[path]
+
+
+def run_sweep(sw: Sweep, out: str | Path = "results", workers: int | None = None,
+              scheduler: str | None = None, progress: bool = True, resume: bool = True,
+              report: bool = True, executor=None, spin_us: float | None = None) -> SweepResult:
+    """Run every task of ``sw`` (skipping those already complete when ``resume``) and write
+    OUT/<sweep>/runs.csv, and with ``report`` the figures and summary.md. Ctrl-C stops the workers,
+    keeps what finished and re-raises KeyboardInterrupt. ``spin_us`` sets the controller link's
+    busy-poll time (default: :func:`link_spin_us`); it changes timing only, never results."""
+    t_start = time.perf_counter()
+    out_dir = Path(out).resolve() / sw.name
+    runs_dir = out_dir / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    cols = columns(sw)
+    rows, todo = {}, []
+    shas: dict = {}
+    for t in sw.tasks:
+        done = _completed(runs_dir, t.key, _plant_sha(t, shas)) if resume else None
+        if done is not None:
+            rows[t.index] = make_row(sw, t, done)
+        else:
+            todo.append(t)
+    n_skipped = len(rows)
+    csv_path = out_dir / "runs.csv"
+    write_runs_csv(csv_path, cols, list(rows.values()))
+    n_failed, interrupted, n_workers, kind = 0, False, 0, "none"
+    bar = None
+    if todo:
+        for t in todo:
+            _plant_sha(t, shas)
+        ex = executor or make_executor(workers, scheduler)
+        n_workers, kind = ex.workers, ex.kind
+        by_key = {}
+        if progress:
+            import sys
+
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(sw.tasks), initial=n_skipped, desc=f"sweep {sw.name}", unit="run",
+                       file=sys.stderr, dynamic_ncols=True)
+            bar.set_postfix(done=n_skipped, failed=0, left=len(todo))
+        try:
+            futures = []
+            spin = link_spin_us(n_workers, kind) if spin_us is None else spin_us
+            for t in todo:
+                arg = {**t.__dict__, "runs_dir": str(runs_dir), "spin_us": spin}
+                f = ex.submit(execute_task, arg)
+                by_key[id(f)] = t
+                futures.append(f)
+            finished = 0
+            for f in ex.as_completed(futures):
+                t = by_key[id(f)]
+                try:
+                    res = f.result()
+                except KeyboardInterrupt:
+                    raise
+                except BaseException as e:  # the worker itself died (crash, killed)
+                    res = {"status": "failed", "error": f"worker failed: {' '.join(str(e).split()) or type(e).__name__}"}
+                if res.get("status") == "interrupted":
+                    raise KeyboardInterrupt
+                rows[t.index] = make_row(sw, t, res)
+                finished += 1
+                if res["status"] != "ok":
+                    n_failed += 1
+                write_runs_csv(csv_path, cols, list(rows.values()))
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(done=n_skipped + finished - n_failed, failed=n_failed,
+                                    left=len(todo) - finished)
+            ex.shutdown()
+        except KeyboardInterrupt:
+            interrupted = True
+            ex.shutdown(cancel=True)
+        except BaseException:
+            ex.shutdown(cancel=True)
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
+    write_runs_csv(csv_path, cols, list(rows.values()))
+    result = SweepResult(sw.name, out_dir, [rows[k] for k in sorted(rows)], len(rows) - n_skipped, n_skipped,
+                         n_failed, time.perf_counter() - t_start, n_workers, kind, interrupted)
+    if report:
+        from .sweep_report import write_report
+
+        write_report(sw, result)
+    if interrupted:
+        raise KeyboardInterrupt
+    return result
+
+
+def comparable(df):
+    """runs.csv without the wall-time columns: what must be identical between executors."""
+    return df.drop(columns=[c for c in WALL_TIME_COLUMNS if c in df.columns])

@@ -1,0 +1,236 @@
+"""Sweep results: figures (metric against parameter per controller, with spread bands for Monte Carlo),
+the pass-rate table of the base scenario's acceptance criteria, and summary.md for CI.
+
+Files written into OUT/<sweep>/: ``figures/vs_<parameter>.png`` (one panel per metric),
+``passrate.csv`` and ``summary.md``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+SCALE = {  # metric -> (factor, unit label) for display
+    "convergence_time_s": (1.0, "s"), "overshoot_percent": (1.0, "%"), "steady_state_max_error_m": (1e3, "mm"),
+    "rms_error_m": (1e3, "mm"), "max_abs_u_V": (1.0, "V"), "u_total_variation_V": (1.0, "V/s"),
+    "pressure_min_Pa": (1e-5, "bar"), "pressure_max_Pa": (1e-5, "bar"), "wall_time_s": (1.0, "s"),
+    "realtime_factor": (1.0, "x"),
+}
+
+
+def _safe(name: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in name)
+
+
+def pass_rates(df, criteria: dict) -> list[dict]:
+    """One row per controller: runs, ok, overall pass rate and the rate of each criterion.
+    A failed run fails every criterion; a NaN metric fails its bound."""
+    out = []
+    for ctrl in sorted(df["controller"].unique()):
+        d = df[df["controller"] == ctrl]
+        row = {"controller": ctrl, "runs": int(len(d)), "ok": int((d["status"] == "ok").sum())}
+        crit = criteria.get(ctrl, {})
+        row["passed"] = float(_truthy(d["passed"]).mean()) if len(d) and crit else math.nan
+        for m in sorted({x for c in criteria.values() for x in c}):
+            col = f"pass.{m}"
+            row[m] = float(_truthy(d[col]).mean()) if m in crit and col in d and len(d) else math.nan
+        out.append(row)
+    return out
+
+
+def _truthy(s):
+    return s.map(lambda v: v is True or str(v).strip().lower() == "true")
+
+
+def write_report(sw, result) -> Path:
+    from .sweep import read_runs
+
+    out_dir = Path(result.directory)
+    df = read_runs(out_dir)
+    figs = figures(sw, df, out_dir / "figures")
+    rates = pass_rates(df, sw.criteria)
+    _write_passrate_csv(out_dir / "passrate.csv", rates, sw.criteria)
+    text = summary_markdown(sw, result, df, rates, figs)
+    tmp = out_dir / "summary.md.tmp"
+    tmp.write_text(text)
+    os.replace(tmp, out_dir / "summary.md")
+    return out_dir / "summary.md"
+
+
+def _write_passrate_csv(path: Path, rates: list[dict], criteria: dict) -> None:
+    import csv
+
+    cols = ["controller", "runs", "ok", "passed"] + sorted({x for c in criteria.values() for x in c})
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        for r in rates:
+            w.writerow(r)
+
+
+def figures(sw, df, fig_dir: Path) -> list[Path]:
+    """One figure per varied parameter: a panel per collected metric, a line per controller. Grid
+    parameters plot the mean over the other parameters with a min-max band; random parameters
+    plot the runs as points with the binned median and a 10-90 % band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    ok = df[df["status"] == "ok"]
+    metrics = [m for m in sw.metrics if m not in ("wall_time_s", "realtime_factor")] or list(sw.metrics)
+    paths = []
+    if ok.empty:
+        return paths
+    ctrls = sorted(ok["controller"].unique())
+    colors = {c: f"C{i}" for i, c in enumerate(ctrls)}
+    for pname, pspec in sw.spec.parameters.items():
+        if pname not in ok.columns or not np.issubdtype(ok[pname].dtype, np.number):
+            continue
+        n = len(metrics)
+        ncol = min(3, n)
+        nrow = int(math.ceil(n / ncol))
+        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.0 * nrow), squeeze=False)
+        for ax, m in zip(axes.flat, metrics):
+            fac, unit = SCALE.get(m, (1.0, ""))
+            for c in ctrls:
+                d = ok[ok["controller"] == c]
+                x = d[pname].to_numpy(float)
+                y = d[m].to_numpy(float) * fac
+                if pspec.random:
+                    ax.plot(x, y, ".", color=colors[c], alpha=0.5, ms=4)
+                    xb, med, lo, hi = _binned(x, y)
+                    if len(xb):
+                        ax.plot(xb, med, "-", color=colors[c], label=c)
+                        ax.fill_between(xb, lo, hi, color=colors[c], alpha=0.2, lw=0)
+                else:
+                    xs = np.unique(x)
+                    mean = np.array([np.nanmean(y[x == v]) if np.any(np.isfinite(y[x == v])) else np.nan for v in xs])
+                    mn = np.array([np.nanmin(y[x == v]) if np.any(np.isfinite(y[x == v])) else np.nan for v in xs])
+                    mx = np.array([np.nanmax(y[x == v]) if np.any(np.isfinite(y[x == v])) else np.nan for v in xs])
+                    ax.plot(xs, mean, "o-", color=colors[c], label=c, ms=4)
+                    if np.any(mx > mn):
+                        ax.fill_between(xs, mn, mx, color=colors[c], alpha=0.2, lw=0)
+            ax.set_title(m, fontsize=9)
+            ax.set_ylabel(unit, fontsize=8)
+            ax.set_xlabel(pname, fontsize=8)
+            ax.tick_params(labelsize=7)
+            ax.grid(True, alpha=0.3)
+        for ax in list(axes.flat)[n:]:
+            ax.set_visible(False)
+        axes.flat[0].legend(fontsize=7)
+        kind = "Monte Carlo: runs, binned median, 10-90 % band" if pspec.random else \
+            "mean over the other parameters, min-max band"
+        fig.suptitle(f"{sw.name}: metrics against {pname} ({kind})", fontsize=10)
+        fig.tight_layout()
+        p = fig_dir / f"vs_{_safe(pname)}.png"
+        fig.savefig(p, dpi=90)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+def _binned(x, y, nbins: int = 5):
+    good = np.isfinite(x) & np.isfinite(y)
+    x, y = x[good], y[good]
+    if len(x) < 2:
+        return np.array([]), np.array([]), np.array([]), np.array([])
+    nb = max(1, min(nbins, len(x) // 3))
+    edges = np.quantile(x, np.linspace(0, 1, nb + 1))
+    xb, med, lo, hi = [], [], [], []
+    for i in range(nb):
+        sel = (x >= edges[i]) & ((x <= edges[i + 1]) if i == nb - 1 else (x < edges[i + 1]))
+        if sel.sum() == 0:
+            continue
+        xb.append(float(np.median(x[sel])))
+        med.append(float(np.median(y[sel])))
+        lo.append(float(np.quantile(y[sel], 0.1)))
+        hi.append(float(np.quantile(y[sel], 0.9)))
+    return np.array(xb), np.array(med), np.array(lo), np.array(hi)
+
+
+def _fmt(v, m=None) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "–"
+    fac = SCALE.get(m, (1.0, ""))[0] if m else 1.0
+    v = v * fac
+    return f"{v:.4g}"
+
+
+def summary_markdown(sw, result, df, rates, figs) -> str:
+    ok = df[df["status"] == "ok"]
+    n_fail = int((df["status"] != "ok").sum())
+    lines = [f"# Sweep `{sw.name}`", ""]
+    if sw.spec.description:
+        lines += [" ".join(sw.spec.description.split()), ""]
+    lines += [f"- base scenario: `{sw.base_path}`; controllers: {', '.join(sw.controllers)}",
+              f"- runs: {len(df)} of {len(sw.tasks)} ({len(ok)} ok, {n_fail} failed; "
+              f"{result.n_skipped} reused from an earlier run of this sweep)"
+              + ("; **interrupted**" if result.interrupted else ""),
+              f"- executor: {result.executor} with {result.workers} worker(s); wall time {result.wall_time_s:.1f} s",
+              f"- sweep seed {sw.spec.seed}" + (f", {sw.spec.samples} Monte Carlo samples" if sw.spec.samples else ""),
+              "", "## Parameters", "", "| field | varied as |", "|---|---|"]
+    for k, p in sw.spec.parameters.items():
+        if p.random:
+            d = p.dist()
+            desc = d.distribution + "(" + ", ".join(f"{a}={getattr(d, a):g}" for a in ("low", "high", "mean", "std")
+                                                   if getattr(d, a) is not None) + ")"
+        else:
+            desc = ", ".join(f"{v:g}" if isinstance(v, float) else str(v) for v in p.fixed_values())
+        lines.append(f"| `{k}` | {desc} |")
+    # pass rates
+    crit_names = sorted({x for c in sw.criteria.values() for x in c})
+    lines += ["", "## Acceptance criteria: pass rate", ""]
+    if crit_names:
+        lines += ["Criteria are the base scenario's, per controller; a failed run fails every criterion.", "",
+                  "| controller | runs | ok | all criteria | " + " | ".join(f"`{m}`" for m in crit_names) + " |",
+                  "|---|---:|---:|---:|" + "---:|" * len(crit_names)]
+        for r in rates:
+            cells = [_pct(r[m]) for m in crit_names]
+            lines.append(f"| {r['controller']} | {r['runs']} | {r['ok']} | {_pct(r['passed'])} | "
+                         + " | ".join(cells) + " |")
+        lines += ["", "Bounds: " + "; ".join(
+            f"{c}: " + ", ".join(f"{m} {_bound(b)}" for m, b in cr.items()) for c, cr in sw.criteria.items() if cr)]
+    else:
+        lines.append("The base scenario gives no acceptance criteria.")
+    # metric statistics
+    lines += ["", "## Metrics over the ok runs (mean [min, max])", ""]
+    ms = [m for m in sw.metrics]
+    lines += ["| metric | unit | " + " | ".join(sorted(ok["controller"].unique())) + " |",
+              "|---|---|" + "---|" * ok["controller"].nunique()]
+    for m in ms:
+        cells = []
+        for c in sorted(ok["controller"].unique()):
+            v = ok[ok["controller"] == c][m].to_numpy(float)
+            v = v[np.isfinite(v)]
+            nan = int((ok["controller"] == c).sum() - len(v))
+            cell = "–" if not len(v) else f"{_fmt(v.mean(), m)} [{_fmt(v.min(), m)}, {_fmt(v.max(), m)}]"
+            if nan:
+                cell += f" ({nan} NaN)"
+            cells.append(cell)
+        lines.append(f"| `{m}` | {SCALE.get(m, (1, ''))[1]} | " + " | ".join(cells) + " |")
+    if n_fail:
+        lines += ["", "## Failed runs", "", "| run | controller | parameters | error |", "|---:|---|---|---|"]
+        for _, r in df[df["status"] != "ok"].iterrows():
+            params = ", ".join(f"{k}={r[k]:g}" if isinstance(r[k], float) else f"{k}={r[k]}" for k in sw.spec.parameters)
+            err = str(r["error"]).replace("|", "/")[:300]
+            lines.append(f"| {r['run']} | {r['controller']} | {params} | {err} |")
+    if figs:
+        lines += ["", "## Figures", ""]
+        lines += [f"![{p.stem}](figures/{p.name})" for p in figs]
+    lines += ["", "Per-run results: `runs.csv` (one row per run), `runs/<key>/` (time series, metrics, manifest).", ""]
+    return "\n".join(lines)
+
+
+def _pct(v) -> str:
+    return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{100 * v:.0f} %"
+
+
+def _bound(b: dict) -> str:
+    if "min" in b and "max" in b:
+        return f"in [{b['min']:g}, {b['max']:g}]"
+    return f">= {b['min']:g}" if "min" in b else f"<= {b['max']:g}"

@@ -1,0 +1,281 @@
+"""Sweeps: schema and errors, grid expansion and seeded sampling, the local and Dask runners give
+identical runs.csv, resume, failed runs, Ctrl-C, and agreement with single runs of the shipped
+scenarios."""
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from cosim.errors import ScenarioError
+from cosim.scenario import METRIC_NAMES
+from cosim.sweep import (WALL_TIME_COLUMNS, comparable, execute_task, load_sweep, points, read_runs,
+                         run_seed, run_sweep)
+
+ROOT = Path(__file__).resolve().parents[1]
+NOMINAL = ROOT / "scenarios" / "nominal.yaml"
+SHORT = ["time.stop=0.3"]  # 300 samples: enough for every metric, fast
+
+
+def _sweep(tmp_path, body: str, name="s.yaml") -> Path:
+    p = tmp_path / name
+    p.write_text(f"name: t\nbase: {NOMINAL}\n" + body)
+    return p
+
+
+# -- expansion ---------------------------------------------------------------------------------------
+
+def test_grid_expansion_order_indices_and_seeds(tmp_path):
+    p = _sweep(tmp_path, """\
+parameters:
+  plant.parameters.M: {grid: {start: 0.8, stop: 1.2, num: 3}}
+  controllers.ISM.ism.alpha: {values: [5.0e4, 1.0e5]}
+""")
+    sw = load_sweep(p)
+    assert sw.controllers == ["ISM", "CF"]
+    assert len(sw.tasks) == 3 * 2 * 2
+    pts = [t.params for t in sw.tasks[::2]]
+    assert pts == [{"plant.parameters.M": m, "controllers.ISM.ism.alpha": a}
+                   for m in (0.8, 1.0, 1.2) for a in (5e4, 1e5)]
+    assert [t.index for t in sw.tasks] == list(range(12))
+    assert [t.controller for t in sw.tasks[:4]] == ["ISM", "CF", "ISM", "CF"]
+    # the values reach the resolved scenario; every run gets its point's seed
+    t = sw.tasks[6]  # point 3: M = 1.0, alpha = 1e5
+    assert t.data["plant"]["parameters"]["M"] == 1.0 and t.data["controllers"][0]["ism"]["alpha"] == 1e5
+    assert t.seed == run_seed(0, t.point) == t.data["seed"]
+    assert len({x.seed for x in sw.tasks}) == 6 and sw.tasks[0].seed == sw.tasks[1].seed
+    # sweep runs record no figures and no .mat by default
+    assert t.data["record"]["plots"] is False and t.data["record"]["mat"] is False
+    # keys are content hashes: unique, and stable across loads
+    assert len({x.key for x in sw.tasks}) == 12
+    assert [x.key for x in load_sweep(p).tasks] == [x.key for x in sw.tasks]
+
+
+def test_grid_step_hits_decimal_values(tmp_path):
+    p = _sweep(tmp_path, "controllers: [CF]\nparameters:\n  plant.parameters.M: {grid: {start: 0.8, stop: 2.0, step: 0.2}}\n")
+    assert [t.params["plant.parameters.M"] for t in load_sweep(p).tasks] == [0.8, 1.0, 1.2, 1.4, 1.6, 1.8, 2.0]
+
+
+def test_seeded_sampling(tmp_path):
+    body = """\
+controllers: [CF]
+parameters:
+  plant.parameters.M: {values: [0.8, 1.8]}
+  plant.parameters.T_supply: {distribution: normal, mean: 293.15, std: 30.0, low: 283.15, high: 303.15}
+  plant.parameters.flow_scale: {distribution: uniform, low: 0.9, high: 1.1}
+  plant.parameters.lambda_wall: {distribution: log-uniform, low: 10.0, high: 100.0}
+samples: 50
+seed: SEED
+"""
+    a = load_sweep(_sweep(tmp_path, body.replace("SEED", "7"), "a.yaml"))
+    b = load_sweep(_sweep(tmp_path, body.replace("SEED", "7"), "b.yaml"))
+    c = load_sweep(_sweep(tmp_path, body.replace("SEED", "8"), "c.yaml"))
+    assert len(a.tasks) == 100
+    assert [t.params for t in a.tasks] == [t.params for t in b.tasks]
+    assert [t.params for t in a.tasks] != [t.params for t in c.tasks]
+    T = [t.params["plant.parameters.T_supply"] for t in a.tasks]
+    f = [t.params["plant.parameters.flow_scale"] for t in a.tasks]
+    lam = [t.params["plant.parameters.lambda_wall"] for t in a.tasks]
+    assert all(283.15 <= x <= 303.15 for x in T)            # truncated normal
+    assert all(0.9 <= x <= 1.1 for x in f) and all(10 <= x <= 100 for x in lam)
+    assert sum(x < math.sqrt(1000) for x in lam[:50]) not in (0, 50)  # log-uniform spreads over both halves
+    # the same draws for each grid point (common random numbers), grid point by grid point
+    assert [t.params["plant.parameters.flow_scale"] for t in a.tasks[:50]] == f[50:]
+    assert {t.params["plant.parameters.M"] for t in a.tasks[:50]} == {0.8}
+    assert len({t.seed for t in a.tasks}) == 100
+
+
+def test_shipped_sweeps():
+    mass = load_sweep(ROOT / "scenarios" / "sweep_mass.yaml")
+    assert mass.controllers == ["ISM", "CF"]
+    assert sorted({t.params["plant.parameters.M"] for t in mass.tasks}) == [0.8, 1.0, 1.2, 1.4, 1.6, 1.8, 2.0]
+    mc = load_sweep(ROOT / "scenarios" / "sweep_montecarlo.yaml")
+    assert 16 <= len(mc.tasks) <= 24 and mc.spec.samples
+    base = json.loads(json.dumps(mc.base_data))
+    for t in mc.tasks:  # only the plant varies: the controllers' design model stays the base's
+        assert t.data["design_model"] == base["design_model"]
+        assert t.data["controllers"] == base["controllers"]
+        assert all(k.startswith("plant.parameters.") for k in t.params)
+
+
+@pytest.mark.parametrize("body, where, text", [
+    ("parameters:\n  plant.parameters.M: {values: [1]}\nbogus: 1\n", ":5:", "bogus: unknown field"),
+    ("parameters:\n  plant.parameters.M: {grid: {start: 1, stop: 2}}\n", ":4:",
+     "parameters.plant.parameters.M.grid: give exactly one of 'num' or 'step'"),
+    ("parameters:\n  plant.parameters.M: {distribution: uniform, low: 1}\n", ":4:", "uniform needs 'low' and 'high'"),
+    ("parameters:\n  plant.parameters.M: {distribution: uniform, low: 1, high: 2}\n", ":1:", "'samples' is needed"),
+    ("parameters:\n  plant.parameters.Mass: {values: [1]}\n", ":4:", "'Mass' is not a parameter of the built-in plant"),
+    ("controllers: [ISM, PID]\nparameters:\n  plant.parameters.M: {values: [1]}\n", ":3:",
+     "controllers[1]: 'PID' is not a controller"),
+    ("parameters:\n  controllers.ISM.ism.alpha: {values: [-1.0]}\n", "point 0",
+     "controllers[0].ism.alpha: Input should be greater than or equal to 0"),
+    ("metrics: [rms]\nparameters:\n  plant.parameters.M: {values: [1]}\n", ":3:", "metrics[0]"),
+])
+def test_errors_name_file_line_and_path(tmp_path, body, where, text):
+    p = _sweep(tmp_path, body)
+    with pytest.raises(ScenarioError) as e:
+        load_sweep(p)
+    msg = str(e.value)
+    assert msg.startswith(str(p)) and where in msg and text in msg, msg
+
+
+def test_missing_base_is_reported(tmp_path):
+    p = tmp_path / "s.yaml"
+    p.write_text("name: t\nbase: nowhere.yaml\nparameters:\n  plant.parameters.M: {values: [1]}\n")
+    with pytest.raises(ScenarioError, match=r"s\.yaml:2: base: scenario file not found"):
+        load_sweep(p)
+
+
+# -- running -----------------------------------------------------------------------------------------
+
+def _same(a, b) -> bool:
+    return a == b or (isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b))
+
+
+@pytest.fixture(scope="module")
+def mass_sweep(tmp_path_factory):
+    """M in {0.8, 1.8} on the nominal base, both controllers, 0.3 s: run once on 2 local workers."""
+    d = tmp_path_factory.mktemp("sweep")
+    p = d / "m.yaml"
+    p.write_text(f"name: m\nbase: {NOMINAL}\nparameters:\n  plant.parameters.M: {{values: [0.8, 1.8]}}\n")
+    sw = load_sweep(p, SHORT)
+    res = run_sweep(sw, out=d / "local", workers=2, progress=False)
+    return p, d, sw, res
+
+
+def test_local_sweep_table_figures_summary(mass_sweep):
+    p, d, sw, res = mass_sweep
+    assert res.ok and res.n_run == 4 and res.n_skipped == 0
+    df = res.dataframe()
+    assert list(df["controller"]) == ["ISM", "CF", "ISM", "CF"] and list(df["run"]) == [0, 1, 2, 3]
+    assert (df["status"] == "ok").all()
+    for m in METRIC_NAMES:
+        assert m in df.columns
+    out = res.directory
+    assert (out / "summary.md").is_file() and (out / "passrate.csv").is_file()
+    assert (out / "figures" / "vs_plant_parameters_M.png").stat().st_size > 1000
+    text = (out / "summary.md").read_text()
+    assert "pass rate" in text and "| ISM | 2 | 2 |" in text
+    for t in sw.tasks:  # each run's own files
+        assert (out / "runs" / t.key / t.controller / "metrics.json").is_file()
+
+
+def test_sweep_rows_equal_single_runs_of_shipped_scenarios(mass_sweep):
+    from cosim.api import run_scenario
+    from cosim.scenario import load_scenario
+
+    _, d, _, res = mass_sweep
+    df = res.dataframe()
+    for scen, M in (("nominal.yaml", 0.8), ("robustness_mass.yaml", 1.8)):
+        sc = load_scenario(ROOT / "scenarios" / scen, SHORT + ["record.plots=false", "record.mat=false"])
+        for r in run_scenario(sc, out=d / "single", progress=False):
+            row = df[(df["plant.parameters.M"] == M) & (df["controller"] == r.name)].iloc[0]
+            for m in METRIC_NAMES:
+                if m in WALL_TIME_COLUMNS:
+                    continue
+                assert _same(float(row[m]), float(r.metrics[m]) if r.metrics[m] is not None else math.nan), \
+                    (scen, r.name, m, row[m], r.metrics[m])
+
+
+def test_resume_skips_completed_runs(mass_sweep):
+    p, d, sw, res = mass_sweep
+    before = read_runs(res.directory)
+    again = run_sweep(load_sweep(p, SHORT), out=d / "local", workers=2, progress=False)
+    assert again.n_skipped == 4 and again.n_run == 0
+    assert comparable(again.dataframe()).equals(comparable(before))
+    # a run whose result is gone is run again, alone
+    import shutil
+
+    shutil.rmtree(res.directory / "runs" / sw.tasks[3].key)
+    third = run_sweep(load_sweep(p, SHORT), out=d / "local", workers=1, progress=False)
+    assert third.n_skipped == 3 and third.n_run == 1
+    assert comparable(third.dataframe()).equals(comparable(before))
+
+
+def test_dask_local_cluster_gives_identical_runs_csv(mass_sweep):
+    pytest.importorskip("dask.distributed")
+    p, d, sw, res = mass_sweep
+    dres = run_sweep(load_sweep(p, SHORT), out=d / "dask", scheduler="local", workers=2, progress=False)
+    assert dres.executor == "dask" and dres.ok and dres.n_run == 4
+    a, b = comparable(res.dataframe()), comparable(dres.dataframe())
+    assert a.equals(b), (a, b)
+
+
+def test_failed_run_is_recorded_and_others_finish(tmp_path, capsys):
+    from cosim.cli import main
+
+    p = _sweep(tmp_path, "controllers: [CF]\nparameters:\n  plant.parameters.M: {values: [0.8, -1.0, 1.0]}\n")
+    rc = main(["sweep", str(p), "--workers", "1", "--out", str(tmp_path / "out"), "--quiet",
+               "--set", "time.stop=0.1"])
+    assert rc == 1
+    df = read_runs(tmp_path / "out" / "t")
+    assert list(df["status"]) == ["ok", "failed", "ok"]
+    assert "M" in df["error"][1] and df["error"].isna()[0]
+    assert not math.isnan(df["rms_error_m"][2])
+    assert "## Failed runs" in (tmp_path / "out" / "t" / "summary.md").read_text()
+    assert "1 failed" in capsys.readouterr().out
+
+
+class _Done:
+    def __init__(self, value):
+        self.value = value
+
+    def result(self):
+        return self.value
+
+
+class _InterruptAfterOne:
+    """A fake executor: the first run 'finishes', then the user presses Ctrl-C."""
+
+    kind, workers = "fake", 1
+
+    def __init__(self):
+        self.cancelled = False
+
+    def submit(self, fn, arg):
+        return _Done({"key": arg["key"], "status": "ok", "error": None,
+                      "metrics": {m: 1.0 for m in METRIC_NAMES}, "criteria": {}, "task_time_s": 0.1})
+
+    def as_completed(self, futures):
+        yield futures[0]
+        raise KeyboardInterrupt
+
+    def shutdown(self, cancel=False):
+        self.cancelled = cancel
+
+
+def test_ctrl_c_keeps_what_finished(tmp_path):
+    p = _sweep(tmp_path, "controllers: [CF]\nparameters:\n  plant.parameters.M: {values: [0.8, 1.0, 1.2]}\n")
+    ex = _InterruptAfterOne()
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(load_sweep(p), out=tmp_path / "out", executor=ex, progress=False)
+    assert ex.cancelled
+    df = read_runs(tmp_path / "out" / "t")
+    assert list(df["run"]) == [0] and list(df["status"]) == ["ok"]
+    assert "interrupted" in (tmp_path / "out" / "t" / "summary.md").read_text()
+
+
+def test_execute_task_records_errors_without_raising(tmp_path):
+    sw = load_sweep(_sweep(tmp_path, "controllers: [CF]\nparameters:\n  time.step: {values: [0.001]}\n"))
+    task = {**sw.tasks[0].__dict__, "runs_dir": str(tmp_path / "runs"), "data": {"name": "x"}}
+    res = execute_task(task)
+    assert res["status"] == "failed" and "controllers" in res["error"]
+    assert json.loads((tmp_path / "runs" / task["key"] / "result.json").read_text())["status"] == "failed"
+
+
+def test_worker_restarts_a_dead_controller_server(tmp_path):
+    from cosim import sweep as sweep_mod
+
+    sw = load_sweep(_sweep(tmp_path, "controllers: [CF]\nparameters:\n  plant.parameters.M: {values: [0.8, 1.0]}\n"),
+                    ["time.stop=0.05"])
+    runs = str(tmp_path / "runs")
+    first = execute_task({**sw.tasks[0].__dict__, "runs_dir": runs})
+    server = sweep_mod._controller_server()
+    pid = server.proc.pid
+    server.proc.kill()
+    server.proc.wait()
+    second = execute_task({**sw.tasks[1].__dict__, "runs_dir": runs})
+    assert first["status"] == second["status"] == "ok", second
+    assert server.proc.pid != pid
+    server.stop()
