@@ -219,9 +219,13 @@ class ControllerLink:
     @classmethod
     def start(cls, config: dict, transport: str = "unix", timeout_s: float = 5.0,
               spin_us: float = DEFAULT_SPIN_US, server_spin_us: float = DEFAULT_SPIN_US,
-              idle_timeout_s: float = 600.0, python: str | None = None) -> "ControllerLink":
+              idle_timeout_s: float = 600.0, python: str | None = None,
+              start_timeout_s: float = 60.0) -> "ControllerLink":
         """Spawn `python -m controller.serve` on a fresh Unix socket ("unix") or loopback TCP port
-        ("tcp"), send the config and wait for READY. Raises ControllerError."""
+        ("tcp"), send the config and wait for READY. Raises ControllerError.
+
+        timeout_s bounds each step's reply; start_timeout_s bounds the start-up (interpreter start,
+        imports and the design), which on a loaded machine can take seconds."""
         name = str(config.get("name", config.get("controller", "controller")))
         if transport not in ("unix", "tcp"):
             raise ValueError("transport must be 'unix' or 'tcp'")
@@ -251,13 +255,13 @@ class ControllerLink:
             return ControllerError(f"controller {name!r}: {what} at start{tail}")
 
         # wait for "LISTENING <address>" on stdout
-        deadline = time.monotonic() + timeout_s
+        deadline = time.monotonic() + start_timeout_s
         line = b""
         fd = proc.stdout.fileno()
         while not line.endswith(b"\n"):
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                raise fail(f"spawn timed out: no LISTENING line within {timeout_s} s")
+                raise fail(f"spawn timed out: no LISTENING line within {start_timeout_s} s")
             r, _, _ = select.select([fd], [], [], remaining)
             if r:
                 chunk = os.read(fd, 4096)
@@ -275,7 +279,7 @@ class ControllerLink:
         except OSError as exc:
             raise fail(f"cannot connect to {address}: {exc}")
         link = cls(sock, name, timeout_s, spin_us, proc=proc, tmpdir=tmpdir, address=address)
-        link._hello(config)
+        link._hello(config, start_timeout_s)
         return link
 
     @classmethod
@@ -302,15 +306,16 @@ class ControllerLink:
         sock.setblocking(False)
         return sock
 
-    def _hello(self, config):
+    def _hello(self, config, timeout_s: float | None = None):
+        timeout_s = self.timeout_s if timeout_s is None else timeout_s
         try:
             payload = json.dumps({"protocol": PROTOCOL_VERSION, "config": config}).encode()
         except (TypeError, ValueError) as exc:
             self._abort()
             raise ControllerError(f"controller {self.name!r}: config is not JSON-able ({exc}) at start") from None
         try:
-            send_all(self._sock, frame(HELLO, payload), self.timeout_s)
-            msg_type, body = self._reader.read(self.timeout_s)
+            send_all(self._sock, frame(HELLO, payload), timeout_s)
+            msg_type, body = self._reader.read(timeout_s)
         except Exception as exc:
             raise self._failure(exc, "configuration") from None
         if msg_type == ERROR:

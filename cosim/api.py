@@ -42,6 +42,10 @@ def _factory(sc: Scenario, name: str):
         fN = make_signal(sc.open_loop.u_N, base, "open_loop.u_N")
         return lambda: OpenLoopSource(name, fP, fN)
     spec = next(c for c in sc.controllers if c.name == name)
+    if spec.kind == "fmu":
+        from .fmu_controller import make_fmu_controller
+
+        return make_fmu_controller(sc, spec)  # the mapping is checked here, before the run
     from .controllers import start_controller
 
     return lambda: start_controller(sc, spec)
@@ -50,4 +54,12 @@ def _factory(sc: Scenario, name: str):
 def design_scenario(sc: Scenario) -> dict:
     from .controllers import design
 
-    return {c.name: {"kind": c.kind, **design(sc, c)} for c in sc.controllers}
+    out = {}
+    for c in sc.controllers:
+        if c.kind == "fmu":  # used as exported: describe it, nothing to design
+            from .fmu_controller import FMUControllerPlan
+
+            out[c.name] = FMUControllerPlan(sc, c).describe()
+        else:
+            out[c.name] = {"kind": c.kind, **design(sc, c)}
+    return out

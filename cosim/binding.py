@@ -10,14 +10,27 @@ Every problem of a mapping is reported at once, before anything runs.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .errors import CosimError
-from .fmu import FMUSlave
+from .fmu import FMUSlave, capabilities, once_per_process, review_capabilities
 from .units import Unit, conversion, parse_unit, unit_from_fmu
+
+class CosimWarning(UserWarning):
+    """Something works but deserves a look (e.g. the step differs from the FMU's default experiment)."""
+
+
+class MappingError(CosimError):
+    """Every problem of a mapping at once; ``problems`` lists them one by one."""
+
+    def __init__(self, message: str, problems: list[str]):
+        super().__init__(message)
+        self.problems = problems
+
 
 CANONICAL_INPUTS = {"u_P": "V", "u_N": "V"}
 CANONICAL_OUTPUTS = {"y": "m", "v": "m/s", "a": "m/s2", "p_P": "Pa", "p_N": "Pa", "T_P": "K", "T_N": "K",
@@ -72,22 +85,34 @@ class _Derived:
 class PlantBinding:
     """Canonical, SI view of a plant FMU: ``outputs`` (names ``output_names``) and ``inputs`` (u_P, u_N)."""
 
-    def __init__(self, sc, path: Path, needs: list[str], extra: list[str] | None = None):
+    def __init__(self, sc, path: Path, needs: list[str], extra: list[str] | None = None,
+                 plan_only: bool = False):
         p = sc.plant
         self.source = getattr(sc, "_source", "scenario")
-        if p.isolation == "process":
+        self.notes: list[str] = []
+        probe = FMUSlave(path, label="plant", kind=p.kind, rtol=p.rtol)  # reads XML; loads no binary
+        isolation = p.isolation
+        if isolation == "none" and once_per_process(probe.md, probe.kind) and not plan_only:
+            isolation = "process"
+            self.notes.append(f"{path.name} declares canBeInstantiatedOnlyOncePerProcess: it runs in a "
+                              f"worker process (isolation: process) for this run")
+        self.isolation = isolation
+        if isolation == "process" and not plan_only:
             from .isolation import ProcessSlave
 
-            if p.kind == "ModelExchange":
-                raise CosimError(f"{self.source}: plant.isolation: process supports co-simulation FMUs only")
-            self.slave = ProcessSlave(path, label="plant", timeout_s=p.timeout_s)
+            review_capabilities(probe.md, probe.kind, path)  # refuse what cannot run before spawning
+            self.slave = ProcessSlave(path, label="plant", timeout_s=p.timeout_s, kind=p.kind, rtol=p.rtol)
         else:
-            self.slave = FMUSlave(path, label="plant", kind=p.kind, rtol=p.rtol)
+            self.slave = probe
         try:
+            self.capabilities = capabilities(self.slave.md, self.slave.kind)
+            self.notes += review_capabilities(self.slave.md, self.slave.kind, path, sc.time.step, p.rtol)
             self._plan(sc, needs, extra or [])
         except BaseException:
             self.slave.close()
             raise
+        for n in self.notes:
+            warnings.warn(n, CosimWarning, stacklevel=3)
 
     # -- planning (all checks, once) -------------------------------------------------------------
     def _plan(self, sc, needs, extra):
@@ -97,27 +122,34 @@ class PlantBinding:
             problems.append(f"plant.signals: {', '.join(unknown)} not canonical signals "
                             f"(known: {', '.join(list(CANONICAL_INPUTS) + list(CANONICAL_OUTPUTS))})")
         # inputs
-        self.in_fmu, in_gain, in_bias = [], [], []
-        for name, si in CANONICAL_INPUTS.items():
+        self.in_fmu, in_gain, in_bias, in_src = [], [], [], []
+        for i_can, (name, si) in enumerate(CANONICAL_INPUTS.items()):
             m = maps.get(name)
             fmu_name = m.name if m is not None and m.name else name
             var = slave.vars.get(fmu_name)
             where = f"plant.signals.{name}"
+            if m is not None and m.unconnected:
+                continue  # the master's value for it is dropped
             if m is not None and m.name is None:
-                problems.append(f"{where}: an input must map onto an FMU variable ('name')")
+                problems.append(f"{where}: an input must map onto an FMU input ('name') or be "
+                                f"'unconnected: true'")
                 continue
             if var is None or var.causality != "input":
-                problems.append(f"{name} (FMU input '{fmu_name}' missing)")
+                problems.append(f"{name} (FMU input '{fmu_name}' missing)" if var is None else
+                                f"{name} ('{fmu_name}' is not an input of the FMU: causality {var.causality})")
                 continue
             unit = _resolve_unit(slave, var, m.unit if m else None, where, problems)
             g, b = self._gain(unit, si, where, var, problems)
             self.in_fmu.append(fmu_name)
             in_gain.append(g)
             in_bias.append(b)
+            in_src.append(i_can)
         # outputs: direct, constant or derived
-        wanted = [n for n in CANONICAL_OUTPUTS if n in needs or n in maps or n in slave.vars]
+        absent = {n for n, m in maps.items() if m.unconnected and n in CANONICAL_OUTPUTS}
+        wanted = [n for n in CANONICAL_OUTPUTS if n not in absent and (n in needs or n in maps or n in slave.vars)]
         self.output_names = list(wanted) + [e for e in extra if e not in wanted]
         self.direct, self.derived = [], []
+        reported: set[str] = set()
         for name in wanted:
             m = maps.get(name)
             where = f"plant.signals.{name}"
@@ -134,9 +166,9 @@ class PlantBinding:
             fmu_name = m.name if m is not None else name
             var = slave.vars.get(fmu_name)
             if var is None:
-                if name in needs or m is not None:
-                    problems.append(f"{name} (FMU variable '{fmu_name}' missing)" if m is not None
-                                    else f"{name}")
+                if m is not None:  # an unmapped, needed signal is reported with the others below
+                    problems.append(f"{name} (FMU variable '{fmu_name}' missing)")
+                    reported.add(name)
                 continue
             unit = _resolve_unit(slave, var, m.unit if m else None, where, problems)
             g, b = self._gain(unit, CANONICAL_OUTPUTS[name], where, var, problems)
@@ -154,17 +186,20 @@ class PlantBinding:
             lacking = [x for x in deps if x not in have]
             if lacking:
                 problems.append(f"plant.signals.{d.name}: {d.kind} needs {', '.join(lacking)}")
+                reported.add(d.name)
         self.output_names = [n for n in self.output_names if n in have]
         lacking_needed = [n for n in needs if n not in have]
+        self.parameters = self._parameters(sc, problems)
         if problems or lacking_needed:
             parts = [x for x in problems]
-            missing = [n for n in lacking_needed if not any(x.startswith(n) for x in problems)]
+            missing = [n for n in lacking_needed if n not in reported]
             if missing:
                 parts.insert(0, f"the FMU lacks {', '.join(missing)}")
-            raise CosimError(f"{slave.path.name}: mapping problems ({len(parts)}): " + "; ".join(parts)
-                             + " — map them under plant.signals (name/unit, constant, or derive)")
+            raise MappingError(f"{slave.path.name}: mapping problems ({len(parts)}): " + "; ".join(parts)
+                               + " — map them under plant.signals (name/unit, constant, derive or "
+                                 "unconnected) and plant.parameter_map", parts)
         self._in_gain, self._in_bias = np.array(in_gain), np.array(in_bias)
-        self.parameters = self._parameters(sc)
+        self._in_src = np.array(in_src, dtype=int)
 
     def _gain(self, unit, si_name, where, var, problems):
         if unit is None:
@@ -175,18 +210,19 @@ class PlantBinding:
             problems.append(str(e))
             return 1.0, 0.0
 
-    def _parameters(self, sc) -> dict[str, float]:
-        slave, pmap, problems, values = self.slave, sc.plant.parameter_map, [], {}
+    def _parameters(self, sc, problems: list) -> dict[str, float]:
+        slave, pmap, values = self.slave, sc.plant.parameter_map, {}
         for name, raw in sc.plant.parameters.items():
             target = pmap[name].name if name in pmap else name
             var = slave.vars.get(target)
             where = f"plant.parameters.{name}"
             if var is None:
-                problems.append(f"'{target}' is not a variable of the FMU" + (
+                problems.append(f"plant.parameters: '{target}' is not a variable of the FMU" + (
                     "" if target == name else f" (parameter_map.{name})"))
                 continue
             if var.causality not in ("parameter", "input") or var.type not in ("Real", "Float64"):
-                problems.append(f"'{target}' is not a real parameter (causality {var.causality}, type {var.type})")
+                problems.append(f"{where}: '{target}' is not a real parameter (causality {var.causality}, "
+                                f"type {var.type})")
                 continue
             unit = _resolve_unit(slave, var, pmap[name].unit if name in pmap else None, where, problems)
             if isinstance(raw, (int, float)):
@@ -201,8 +237,8 @@ class PlantBinding:
                     values[target] = float(raw)
                 continue
             if unit is None:
-                problems.append(f"'{name}': the FMU declares no unit for {target}, so {raw.value} "
-                                f"{raw.unit} cannot be converted")
+                problems.append(f"{where}: the FMU declares no unit for {target}, so {raw.value} "
+                                f"{raw.unit} cannot be converted; give the unit in parameter_map")
                 continue
             try:
                 g, b = conversion(parse_unit(raw.unit), unit, where)
@@ -210,8 +246,6 @@ class PlantBinding:
                 problems.append(str(e))
                 continue
             values[target] = g * raw.value + b
-        if problems:
-            raise CosimError(f"{self.source}: plant.parameters: " + "; ".join(problems))
         return values
 
     # -- running ---------------------------------------------------------------------------------
@@ -222,8 +256,9 @@ class PlantBinding:
         s.initialize(t0, t_stop)
         raw = s.resolve_outputs([d[1] for d in self.direct])
         self._raw_in = s.resolve_inputs(self.in_fmu)
-        self.inputs = np.zeros(len(self.in_fmu))
-        identity_in = np.all(self._in_gain == 1.0) and np.all(self._in_bias == 0.0)
+        self.inputs = np.zeros(len(CANONICAL_INPUTS))
+        identity_in = (list(self._in_src) == list(range(len(CANONICAL_INPUTS)))
+                       and np.all(self._in_gain == 1.0) and np.all(self._in_bias == 0.0))
         if identity_in:
             self.inputs = self._raw_in
         self._identity_in = identity_in
@@ -271,7 +306,7 @@ class PlantBinding:
 
     def write_inputs(self) -> None:
         if not self._identity_in:
-            np.multiply(self._in_gain, self.inputs, out=self._raw_in)
+            np.multiply(self._in_gain, self.inputs[self._in_src], out=self._raw_in)
             self._raw_in += self._in_bias
         self.slave.write_inputs()
 

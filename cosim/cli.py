@@ -23,6 +23,7 @@ examples:
   cosim validate scenarios/nominal.yaml
   cosim design scenarios/nominal.yaml --json
   cosim build-plant && cosim inspect build/ElectroPneumaticPlant.fmu
+  cosim check vendor.fmu --scenario my_vendor.yaml
   cosim sweep scenarios/sweep_mass.yaml --workers 2
 
 exit codes: 0 ok, 1 acceptance criteria failed, 2 usage/input error, 3 simulation fault, 130 Ctrl-C
@@ -78,6 +79,16 @@ def _parser() -> argparse.ArgumentParser:
     i = sub.add_parser("inspect", help="show an FMU's version, kinds, variables, units and capabilities")
     i.add_argument("fmu", metavar="FMU")
     i.add_argument("--json", action="store_true", help="machine-readable output")
+
+    k = sub.add_parser("check", help="preflight check of an FMU (validation, binaries, capabilities, mapping)",
+                       description="Check FMU before a run: fmpy's validation, the platform binaries for "
+                                   "this machine, its capabilities and, with --scenario, whether the "
+                                   "scenario's mapping onto it is complete and its units convert. "
+                                   "Exit 0 when no problem is found, 1 when there are problems.",
+                       epilog="example:\n  cosim check vendor.fmu --scenario my_vendor.yaml",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    k.add_argument("fmu", metavar="FMU")
+    k.add_argument("--scenario", metavar="SCENARIO", help="also check this scenario's mapping onto FMU")
 
     b = sub.add_parser("build-plant", help="build the plant FMU (build/ElectroPneumaticPlant.fmu)")
     b.add_argument("--out", metavar="PATH", help="output .fmu path")
@@ -196,6 +207,12 @@ def cmd_inspect(args) -> int:
     return 0
 
 
+def cmd_check(args) -> int:
+    from .check import main_check
+
+    return main_check(args.fmu, args.scenario)
+
+
 def cmd_build_plant(args) -> int:
     from plant_fmu.build import DEFAULT_FMU_PATH, build_fmu
 
@@ -238,7 +255,7 @@ def cmd_sweep(args) -> int:
 
 _COMMANDS = {"run": cmd_run, "validate": cmd_validate, "design": cmd_design, "inspect": cmd_inspect,
              "build-plant": cmd_build_plant, "schema": cmd_schema, "compare": cmd_compare,
-             "sweep": cmd_sweep}
+             "sweep": cmd_sweep, "check": cmd_check}
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -30,8 +30,9 @@ def _fmt(v, scale=1.0, digits=3):
     return f"{v * scale:.{digits}g}" if abs(v * scale) >= 1e-3 or v == 0 else f"{v * scale:.2e}"
 
 
-def paper_claims(rows: list[dict]) -> list[dict]:
+def paper_claims(rows: list[dict], known: dict[str, str] | None = None) -> list[dict]:
     """The paper's cross-case claims, checked when both of its cases were run."""
+    known = known or {}
     by = {(r["paper_case"], r["controller"]): r for r in rows if r.get("paper_case")}
     need = [("nominal", "CF"), ("robustness_mass", "CF"), ("nominal", "ISM"), ("robustness_mass", "ISM")]
     if not all(k in by and by[k]["complete"] for k in need):
@@ -40,12 +41,24 @@ def paper_claims(rows: list[dict]) -> list[dict]:
     cf_os = (m[("nominal", "CF")]["overshoot_percent"], m[("robustness_mass", "CF")]["overshoot_percent"])
     d_ism = abs(m[("robustness_mass", "ISM")]["steady_state_max_error_m"] - m[("nominal", "ISM")]["steady_state_max_error_m"])
     d_cf = abs(m[("robustness_mass", "CF")]["steady_state_max_error_m"] - m[("nominal", "CF")]["steady_state_max_error_m"])
-    return [
-        {"claim": "CF overshoot grows with the mass (0.8 -> 1.8 kg)",
+    claims = [
+        {"id": "cf_overshoot_grows_with_mass", "claim": "CF overshoot grows with the mass (0.8 -> 1.8 kg)",
          "evidence": f"{cf_os[0]:.2f} % -> {cf_os[1]:.2f} %", "passed": bool(cf_os[1] > cf_os[0])},
-        {"claim": "ISM's steady-state error changes less with the mass than CF's",
+        {"id": "ism_steady_state_error_less_sensitive_to_mass",
+         "claim": "ISM's steady-state error changes less with the mass than CF's",
          "evidence": f"|Δ| ISM {d_ism * 1e3:.3f} mm vs CF {d_cf * 1e3:.3f} mm", "passed": bool(d_ism < d_cf)},
     ]
+    for c in claims:
+        c["known_deviation"] = known.get(c["id"])
+    return claims
+
+
+def _verdict(item) -> str:
+    if item["passed"]:
+        return "pass" + (" (listed as a known deviation, but holds now)" if item.get("known_deviation") else "")
+    if item.get("known_deviation"):
+        return f"FAIL — known deviation ({item['known_deviation']})"
+    return "**FAIL**"
 
 
 def check_reference(run_dir: Path, ref_dir: Path) -> dict:
@@ -86,34 +99,41 @@ def compare(paths: list[str], overrides: list[str], out: Path, reference: str | 
         raise CosimError("compare: two scenarios have the same name; results would overwrite each other")
     rows, faults = [], []
     for sc in scenarios:
-        for spec_name in [c.name for c in sc.controllers]:
-            try:
-                res = run_scenario(sc, controller=spec_name, out=out, progress=progress)[0]
-            except SimulationFault as e:
-                faults.append(str(e))
-                res = getattr(e, "result", None)
-                if res is None:
-                    rows.append({"scenario": sc.name, "controller": spec_name, "paper_case": sc.paper_case,
-                                 "complete": False, "error": str(e), "metrics": {}, "criteria": [],
-                                 "directory": None})
-                    continue
-            row = {"scenario": sc.name, "controller": spec_name, "paper_case": sc.paper_case,
+        try:
+            results = run_scenario(sc, out=out, progress=progress)
+        except SimulationFault as e:
+            results = getattr(e, "results", [])
+            faults.append(str(e))
+        by_name = {r.name: r for r in results}
+        for spec in sc.controllers:
+            res = by_name.get(spec.name)
+            if res is None:
+                rows.append({"scenario": sc.name, "controller": spec.name, "paper_case": sc.paper_case,
+                             "complete": False, "error": "the run did not start (see Faults)", "metrics": {},
+                             "criteria": [], "directory": None})
+                continue
+            row = {"scenario": sc.name, "controller": spec.name, "paper_case": sc.paper_case,
                    "complete": res.complete, "error": res.error, "metrics": res.metrics,
                    "criteria": res.criteria, "directory": str(res.directory)}
             if reference:
-                row["reference"] = check_reference(res.directory, Path(reference) / sc.name / spec_name)
-            if save_reference_dir:
-                save_reference(res.directory, Path(save_reference_dir) / sc.name / spec_name)
+                row["reference"] = check_reference(res.directory, Path(reference) / sc.name / spec.name)
+            if save_reference_dir and res.complete:
+                save_reference(res.directory, Path(save_reference_dir) / sc.name / spec.name)
             rows.append(row)
-    claims = paper_claims(rows)
+    known = {k: v for sc in scenarios for k, v in sc.known_deviations.items()}
+    claims = paper_claims(rows, known)
     out.mkdir(parents=True, exist_ok=True)
     figures = _figures(scenarios, rows, out)
-    passed = all(r["complete"] for r in rows) and all(c["passed"] for r in rows for c in r["criteria"]) \
-        and all(c["passed"] for c in claims) and all(r.get("reference", {"passed": True})["passed"] for r in rows)
-    doc = {"generated_utc": utc_now(), "scenarios": paths, "passed": passed, "rows": rows,
+    ok = lambda c: c["passed"] or bool(c.get("known_deviation"))  # noqa: E731
+    passed = all(r["complete"] for r in rows) and all(ok(c) for r in rows for c in r["criteria"]) \
+        and all(ok(c) for c in claims) and all(r.get("reference", {"passed": True})["passed"] for r in rows)
+    n_known = sum(1 for r in rows for c in r["criteria"] if not c["passed"] and c.get("known_deviation")) + \
+        sum(1 for c in claims if not c["passed"] and c.get("known_deviation"))
+    doc = {"generated_utc": utc_now(), "scenarios": paths, "passed": passed, "known_deviations_failing": n_known,
+           "rows": rows,
            "paper_claims": claims, "figures": [str(f.relative_to(out)) for f in figures]}
     write_json_atomic(out / "comparison.json", sanitize(doc))
-    (out / "report.md").write_text(_report(rows, claims, figures, out, passed, faults))
+    (out / "report.md").write_text(_report(rows, claims, figures, out, passed, faults, n_known))
     print(f"report: {out / 'report.md'}  ({'PASS' if passed else 'FAIL'})")
     return 0 if passed else 1
 
@@ -140,8 +160,12 @@ def _figures(scenarios, rows, out: Path) -> list[Path]:
     return figs
 
 
-def _report(rows, claims, figures, out: Path, passed: bool, faults) -> str:
+def _report(rows, claims, figures, out: Path, passed: bool, faults, n_known: int = 0) -> str:
     L = [f"# ISM vs classical feedback: comparison report — {'PASS' if passed else 'FAIL'}", ""]
+    if n_known:
+        L += [f"> **{n_known} of the paper's claims do not hold on our plant** and are listed as known "
+              "deviations, with the evidence, in docs/reproduction.md. They are reported as failing below "
+              "and do not fail the gate; any other failure does.", ""]
     L += ["Our co-simulation (plant FMU + controllers in their own processes) beside the paper's "
           "published results (Girin et al., CDC 2006, Fig. 3 and Fig. 6).", ""]
     L += ["| scenario | controller | convergence [s] (paper) | overshoot [%] (paper) | "
@@ -151,8 +175,10 @@ def _report(rows, claims, figures, out: Path, passed: bool, faults) -> str:
         m = r["metrics"]
         p = PAPER.get((r.get("paper_case"), r["controller"]), {})
         crit = r["criteria"]
+        n_kd = sum(1 for c in crit if not c["passed"] and c.get("known_deviation"))
         cstat = "incomplete" if not r["complete"] else (
-            f"{sum(c['passed'] for c in crit)}/{len(crit)} pass" if crit else "none")
+            f"{sum(c['passed'] for c in crit)}/{len(crit)} pass" + (f", {n_kd} known dev." if n_kd else "")
+            if crit else "none")
 
         def both(key, scale=1.0):
             ours = _fmt(m.get(key), scale)
@@ -168,11 +194,11 @@ def _report(rows, claims, figures, out: Path, passed: bool, faults) -> str:
             L.append(f"| {r['scenario']} | {r['controller']} | (run) | — | complete | **FAIL**: {r['error']} |")
         for c in r["criteria"]:
             L.append(f"| {r['scenario']} | {r['controller']} | {c['metric']} | {_fmt(c['value'], 1, 4)} | "
-                     f"{c['bound']} | {'pass' if c['passed'] else '**FAIL**'} |")
+                     f"{c['bound']} | {_verdict(c)} |")
     if claims:
         L += ["", "## The paper's claims across cases", "", "| claim | evidence | result |", "|---|---|---|"]
         for c in claims:
-            L.append(f"| {c['claim']} | {c['evidence']} | {'pass' if c['passed'] else '**FAIL**'} |")
+            L.append(f"| {c['claim']} | {c['evidence']} | {_verdict(c)} |")
     refs = [r for r in rows if "reference" in r]
     if refs:
         L += ["", "## Regression against stored reference time series", "",

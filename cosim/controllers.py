@@ -16,11 +16,38 @@ def _plant_default(name: str) -> float:
 
 @lru_cache(maxsize=8)
 def _flow_fit(p_supply: float, p_exhaust: float, T_supply: float):
-    from controller.model import fit_flow_polynomials
+    """φ and ψ fitted to the plant's flow table (controller.model.fit_flow_polynomials).
+
+    The fit depends only on the table file and the pressures, so it is kept on disk, keyed by the
+    table's sha256 and the arguments: evaluating the table needs numba-compiled code that costs
+    seconds to compile in a fresh process."""
+    import hashlib
+    import json
+    import os
+
+    from controller.model import FlowPolynomials, fit_flow_polynomials
+    from plant_fmu.flow_table import TABLE_PATH
+
+    from .fmu import cache_root
+
+    key = hashlib.sha256(TABLE_PATH.read_bytes() + repr((p_supply, p_exhaust, T_supply)).encode()).hexdigest()
+    path = cache_root() / "flowfit" / f"{key[:24]}.json"
+    try:
+        return FlowPolynomials.from_dict(json.loads(path.read_text()))
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
     from plant_fmu.flow_table import chamber_flow_grid
 
     u, p, qm = chamber_flow_grid(p_supply=p_supply, p_exhaust=p_exhaust, T_supply=T_supply)
-    return fit_flow_polynomials(u, p, qm)
+    fit = fit_flow_polynomials(u, p, qm)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(fit.as_dict()))
+        os.replace(tmp, path)
+    except OSError:
+        pass  # a read-only cache only costs time
+    return fit
 
 
 def design_model_fields(sc) -> dict:

@@ -139,6 +139,13 @@ class FMUSlave:
         ident = self.iface.modelIdentifier
         me = self.kind == "ModelExchange"
         self.last_call = "instantiate"
+        review_capabilities(self.md, self.kind, self.path)  # needsExecutionTool -> CosimError
+        if once_per_process(self.md, self.kind):
+            if self.sha256 in _INSTANTIATED_ONCE:
+                raise CosimError(f"{self.path}: the FMU declares canBeInstantiatedOnlyOncePerProcess=true "
+                                 f"and was already instantiated in this process; use isolation: process "
+                                 f"(each run then gets its own worker process)")
+            _INSTANTIATED_ONCE.add(self.sha256)
         if self.fmi_version.startswith("2"):
             lib = self.unzipdir / "binaries" / _platform_dir() / (ident + _shared_suffix())
             if not lib.is_file():
@@ -303,6 +310,75 @@ class FMUSlave:
             call = "fmi3DoStep"
         if st > 1:
             raise self._fault(call, f"status {_STATUS[st] if st < 6 else st}")
+
+
+CAPABILITIES = ("needsExecutionTool", "canBeInstantiatedOnlyOncePerProcess",
+                "canHandleVariableCommunicationStepSize", "fixedInternalStepSize",
+                "canGetAndSetFMUstate", "canGetAndSetFMUState", "canSerializeFMUstate",
+                "canSerializeFMUState", "providesDirectionalDerivative", "providesDirectionalDerivatives",
+                "needsCompletedIntegratorStep", "completedIntegratorStepNotNeeded")
+
+
+def capabilities(md, kind: str) -> dict:
+    """The capability flags the FMU declares for ``kind`` (only those its FMI version has)."""
+    iface = md.coSimulation if kind == "CoSimulation" else md.modelExchange
+    out = {}
+    for c in CAPABILITIES:
+        if hasattr(iface, c):
+            v = getattr(iface, c)
+            out[c] = v if c == "fixedInternalStepSize" else bool(v)
+    return out
+
+
+def review_capabilities(md, kind: str, path: Path, h: float | None = None, rtol: float | None = None) -> list[str]:
+    """Honour what the FMU declares (docs/vendor-fmus.md, "What the master honours").
+
+    Raises :class:`CosimError` for what cannot work here (needsExecutionTool); returns warnings
+    (one line each) for what works but deserves a look (step size against the default experiment
+    or the fixed internal step)."""
+    iface = md.coSimulation if kind == "CoSimulation" else md.modelExchange
+    if bool(getattr(iface, "needsExecutionTool", False)) and not _tool_is_here(md):
+        raise CosimError(f"{path}: the FMU declares needsExecutionTool=true: it is a tool-coupling FMU that "
+                         f"only runs with its exporting tool installed and licensed, which this testbench "
+                         f"does not have; export a standalone FMU (binaries and solver included) instead")
+    warns = []
+    de = md.defaultExperiment
+    if h is not None:
+        fixed = getattr(iface, "fixedInternalStepSize", None) if kind == "CoSimulation" else None
+        if fixed:
+            n = h / float(fixed)
+            if abs(n - round(n)) > 1e-9 * max(1.0, n) or round(n) < 1:
+                warns.append(f"{path.name}: the communication step h = {h:g} s is not a multiple of the "
+                             f"FMU's fixedInternalStepSize {float(fixed):g} s")
+        if de is not None and de.stepSize is not None:
+            ds = float(de.stepSize)
+            if not math.isclose(ds, h, rel_tol=1e-9):
+                warns.append(f"{path.name}: the scenario's step h = {h:g} s differs from the FMU's "
+                             f"defaultExperiment stepSize {ds:g} s (the scenario's step is used)")
+    if kind == "ModelExchange" and rtol is not None and de is not None and de.tolerance is not None:
+        if float(de.tolerance) < rtol * (1 - 1e-9):
+            warns.append(f"{path.name}: the FMU's defaultExperiment tolerance {float(de.tolerance):g} is "
+                         f"tighter than plant.rtol = {rtol:g} (plant.rtol is used)")
+    return warns
+
+
+def _tool_is_here(md) -> bool:
+    """PythonFMU declares needsExecutionTool=true because its FMUs need a Python interpreter with
+    pythonfmu: the tool the master itself runs in. Any other tool is not here."""
+    if not (md.generationTool or "").lower().startswith("pythonfmu"):
+        return False
+    import importlib.util
+
+    return importlib.util.find_spec("pythonfmu") is not None
+
+
+def once_per_process(md, kind: str) -> bool:
+    iface = md.coSimulation if kind == "CoSimulation" else md.modelExchange
+    return bool(getattr(iface, "canBeInstantiatedOnlyOncePerProcess", False))
+
+
+# FMUs declaring canBeInstantiatedOnlyOncePerProcess that this process has instantiated (by sha256)
+_INSTANTIATED_ONCE: set[str] = set()
 
 
 def choose_kind(md, kind: str, path: Path) -> str:

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CosimError, SimulationFault
-from .fmu import extract_fmu, read_description, variables_by_name
+from .fmu import choose_kind, extract_fmu, read_description, variables_by_name
 
 _HDR = struct.Struct("<IB")
 _STEP = struct.Struct("<dd")
@@ -66,12 +66,15 @@ def _recv(sock, deadline: float | None = None) -> tuple[bytes, bytes]:
 class ProcessSlave:
     """The same interface as :class:`cosim.fmu.FMUSlave`, with the FMU in a worker process."""
 
-    def __init__(self, path: str | Path, label: str = "plant", timeout_s: float = 10.0):
+    def __init__(self, path: str | Path, label: str = "plant", timeout_s: float = 10.0, kind: str = "auto",
+                 rtol: float = 1e-6):
         self.path = Path(path)
         self.label = label
         self.timeout_s = timeout_s
         self.unzipdir, self.sha256 = extract_fmu(self.path)
         self.md = read_description(self.unzipdir / "modelDescription.xml")
+        self.kind = choose_kind(self.md, kind, self.path)
+        self.iface = self.md.coSimulation if self.kind == "CoSimulation" else self.md.modelExchange
         self.fmi_version = self.md.fmiVersion
         self.guid = self.md.guid
         self.vars = variables_by_name(self.md)
@@ -86,11 +89,19 @@ class ProcessSlave:
             stdin=subprocess.DEVNULL)
         child.close()
         self.pid = self._proc.pid
-        self._call("open", str(self.path), label)
+        try:
+            self._call("open", str(self.path), label, self.kind, rtol)
+        except BaseException:
+            self.close()
+            raise
 
     # -- plumbing ------------------------------------------------------------------------------
     def _died(self, call: str) -> SimulationFault:
-        code = self._proc.wait(timeout=5) if self._proc else None
+        try:
+            code = self._proc.wait(timeout=5) if self._proc else None
+        except subprocess.TimeoutExpired:  # closed its end of the link but lingers
+            self._kill()
+            code = self._proc.returncode
         how = f"signal {signal.Signals(-code).name}" if code is not None and code < 0 else f"exit code {code}"
         return SimulationFault(f"{self.label} ({self.path.name}): the isolated FMU process died ({how}) "
                                f"during {call} at t={self.time:.6g} s", self.label, self.time)
@@ -153,7 +164,10 @@ class ProcessSlave:
 
     def do_step(self, t: float, h: float) -> None:
         self.time = t
-        call = "fmi2DoStep" if self.fmi_version.startswith("2") else "fmi3DoStep"
+        if self.kind == "ModelExchange":
+            call = "integrate (ME)"
+        else:
+            call = "fmi2DoStep" if self.fmi_version.startswith("2") else "fmi3DoStep"
         _, data = self._exchange(b"S", _STEP.pack(t, h) + self.inputs.tobytes(), call)
         self.outputs[:] = np.frombuffer(data, dtype=np.float64)
 

@@ -48,7 +48,7 @@ class RunResult:
 
     @property
     def passed(self) -> bool:
-        return self.complete and all(c["passed"] for c in self.criteria)
+        return self.complete and all(c["passed"] or c.get("known_deviation") for c in self.criteria)
 
     def dataframe(self):
         """The recorded time series as a pandas DataFrame."""
@@ -139,6 +139,11 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
     t0, t_stop, h = sc.time.start, sc.time.stop, sc.time.step
     N = int(round((t_stop - t0) / h))
     delay = sc.controller_delay_steps
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        plant.close()
+        raise CosimError(f"--out: cannot create the results folder {out_dir}: {e.strerror}") from None
     ctrl = None
     writer = None
     wall0 = time.perf_counter()
@@ -173,7 +178,6 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         ctrl_names = list(ctrl.output_names)
         columns = ["time", "y_d", "e"] + out_names + ["u_P", "u_N"] + \
             [n if n not in out_names + ["y_d", "e"] else f"ctrl_{n}" for n in extra]
-        out_dir.mkdir(parents=True, exist_ok=True)
         for stale in ("timeseries.csv", "metrics.json", "timeseries.mat"):
             (out_dir / stale).unlink(missing_ok=True)
         writer = TimeseriesWriter(out_dir / "timeseries.csv", columns)
@@ -183,6 +187,8 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         history = np.zeros((delay + 1, 2))  # ring of commanded inputs for the delay
         bar = _progress(N, sc.name, run_name) if progress else None
         perf = time.perf_counter
+        loop0 = perf()
+        manifest["setup_time_s"] = loop0 - wall0
         for k in range(N + 1):
             t = t0 + k * h
             ta = perf()
@@ -235,6 +241,7 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
                 bar.update(50 if k else 0)
         if bar is not None:
             bar.close()
+        loop_wall = perf() - loop0
         manifest["complete"] = True
     except SimulationFault as e:
         error = e
@@ -255,6 +262,8 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
             writer.close()
     wall = time.perf_counter() - wall0
     manifest["wall_time_s"] = wall
+    if manifest["complete"]:
+        manifest["loop_time_s"] = loop_wall
     manifest["steps"] = steps_done + 1 if manifest["complete"] else steps_done
     if manifest["steps"]:
         per = prof / max(1, manifest["steps"]) * 1e6
@@ -274,10 +283,13 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
             band, t_end, windows = metric_settings(sc, traj)
             from .metrics import check_criteria, compute_metrics
 
-            metrics = compute_metrics(data, band=band, t_conv_end=t_end, windows=windows, wall_time_s=wall)
+            metrics = compute_metrics(data, band=band, t_conv_end=t_end, windows=windows,
+                                      wall_time_s=manifest.get("loop_time_s", wall))
             spec = next((c for c in sc.controllers if c.name == run_name), None)
             if spec is not None and manifest["complete"]:
-                crits = check_criteria(metrics, spec.criteria)
+                known = {k.partition(".")[2]: v for k, v in sc.known_deviations.items()
+                         if k.partition(".")[0] == run_name}
+                crits = check_criteria(metrics, spec.criteria, known)
             write_json_atomic(out_dir / "metrics.json", sanitize(
                 {"scenario": sc.name, "controller": run_name, "complete": manifest["complete"],
                  "metrics": metrics, "criteria": crits,

@@ -86,8 +86,10 @@ def compute_metrics(data: dict[str, np.ndarray], *, band: float, t_conv_end: flo
     }
 
 
-def check_criteria(metrics: dict[str, float], criteria: dict) -> list[dict]:
-    """Evaluate acceptance criteria {metric: Criterion(min, max)}; NaN fails any bound."""
+def check_criteria(metrics: dict[str, float], criteria: dict, known: dict[str, str] | None = None) -> list[dict]:
+    """Evaluate acceptance criteria {metric: Criterion(min, max)}; NaN fails any bound.
+    ``known`` maps a metric to the reason it is a documented, known deviation (reported, not gating)."""
+    known = known or {}
     out = []
     for name, crit in criteria.items():
         value = metrics.get(name, math.nan)
@@ -102,5 +104,6 @@ def check_criteria(metrics: dict[str, float], criteria: dict) -> list[dict]:
         if crit.max is not None:
             bound.append(f"<= {crit.max:g}")
         out.append({"metric": name, "value": value, "min": crit.min, "max": crit.max,
-                    "bound": " and ".join(bound), "passed": bool(ok)})
+                    "bound": " and ".join(bound), "passed": bool(ok),
+                    "known_deviation": known.get(name)})
     return out

@@ -10,18 +10,18 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+_GRID = {"left": 0.11, "right": 0.97, "top": 0.94, "bottom": 0.08, "hspace": 0.12}
 _COLORS = ["tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown"]
 
 
 def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
 
 
 def fig_position(runs: dict[str, dict], path: Path, title: str = "") -> Path:
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True, gridspec_kw=_GRID)
     first = next(iter(runs.values()))
     a1.plot(first["time"], first["y_d"] * 1e3, "k--", lw=1.2, label="desired y_d")
     for i, (name, d) in enumerate(runs.items()):
@@ -39,7 +39,7 @@ def fig_position(runs: dict[str, dict], path: Path, title: str = "") -> Path:
 
 
 def fig_pressures(runs: dict[str, dict], path: Path, title: str = "") -> Path:
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True, gridspec_kw=_GRID)
     for i, (name, d) in enumerate(runs.items()):
         c = _COLORS[i % len(_COLORS)]
         a1.plot(d["time"], d["p_P"] / 1e5, color=c, lw=1.1, label=f"{name} p_P")
@@ -50,7 +50,8 @@ def fig_pressures(runs: dict[str, dict], path: Path, title: str = "") -> Path:
     a2.set_ylabel("force [N]")
     a2.set_xlabel("time [s]")
     a1.legend(loc="best", fontsize=8, ncol=2)
-    a2.legend(loc="best", fontsize=8)
+    if a2.get_legend_handles_labels()[0]:
+        a2.legend(loc="best", fontsize=8)
     a1.grid(alpha=0.3)
     a2.grid(alpha=0.3)
     a1.set_title(title or "Chamber pressures and pneumatic force (cf. paper Fig. 4)")
@@ -58,7 +59,7 @@ def fig_pressures(runs: dict[str, dict], path: Path, title: str = "") -> Path:
 
 
 def fig_voltages(runs: dict[str, dict], path: Path, title: str = "") -> Path:
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True, gridspec_kw=_GRID)
     for i, (name, d) in enumerate(runs.items()):
         c = _COLORS[i % len(_COLORS)]
         a1.plot(d["time"], d["u_P"], color=c, lw=0.9, label=name)
@@ -89,7 +90,7 @@ def fig_summary(rows: list[dict], path: Path) -> Path:
             ("steady_state_max_error_m", "steady-state max error [mm]", 1e3), ("rms_error_m", "RMS error [mm]", 1e3)]
     scen = list(dict.fromkeys(r["scenario"] for r in rows))
     ctrls = list(dict.fromkeys(r["controller"] for r in rows))
-    fig, axes = plt.subplots(1, len(keys), figsize=(13, 3.6))
+    fig, axes = plt.subplots(1, len(keys), figsize=(13, 3.6), gridspec_kw={"left": 0.05, "right": 0.98, "wspace": 0.3})
     width = 0.8 / max(1, len(ctrls))
     for ax, (key, label, scale) in zip(axes, keys):
         for j, c in enumerate(ctrls):

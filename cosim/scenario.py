@@ -67,12 +67,14 @@ class SignalMap(_Strict):
     S: float = Field(2.916e-3, gt=0, description="force_balance: piston area, m2")
     b_v: float = Field(0.0, ge=0, description="force_balance: viscous friction, N.s/m")
     K_spring: float = Field(0.0, ge=0, description="force_balance: spring rate, N/m")
+    unconnected: bool = Field(False, description="the FMU has no such variable: an input (u_N of a "
+                                                 "single-input FMU) is dropped, an output is absent")
 
     @model_validator(mode="after")
     def _one_source(self):
-        n = sum(x is not None for x in (self.name, self.constant, self.derive))
+        n = sum(x is not None for x in (self.name, self.constant, self.derive)) + int(self.unconnected)
         if n != 1:
-            raise ValueError("give exactly one of 'name', 'constant' or 'derive'")
+            raise ValueError("give exactly one of 'name', 'constant', 'derive' or 'unconnected: true'")
         if self.derive == "force_balance" and self.M is None:
             raise ValueError("derive: force_balance needs M")
         return self
@@ -218,6 +220,47 @@ class CFSettings(_Strict):
         return {k: v for k, v in self.model_dump(mode="json").items() if v is not None}
 
 
+CONTROLLER_FMU_SIGNALS = ("t", "y", "v", "a", "p_P", "p_N", "T_P", "T_N", "y_d", "v_d", "a_d", "j_d")
+
+
+class ControllerFMUInput(_Strict):
+    """What feeds one input of a controller FMU: a measurement, the time or the reference."""
+
+    signal: Literal[CONTROLLER_FMU_SIGNALS] = Field(  # type: ignore[valid-type]
+        ..., description="t [s]; measurements y [m], v [m/s], a [m/s2], p_P, p_N [Pa], T_P, T_N [K]; "
+                         "reference y_d [m], v_d [m/s], a_d [m/s2], j_d [m/s3]")
+    unit: str | None = Field(None, description="the FMU input's unit, when the FMU declares none "
+                                               "(else checked against it)")
+
+
+class ControllerFMUOutput(_Strict):
+    name: str = Field(..., description="the FMU output")
+    unit: str | None = Field(None, description="its unit (V), when the FMU declares none")
+
+
+class ControllerFMUSettings(_Strict):
+    """A controller exported as an FMU (FMI 2.0 / 3.0 co-simulation), stepped at h."""
+
+    path: str = Field(..., description="path to the .fmu (relative to the scenario file)")
+    inputs: dict[str, ControllerFMUInput] = Field(
+        default_factory=dict, description="FMU input -> {signal, unit}, e.g. meas.y: {signal: y}")
+    outputs: dict[Literal["u", "u_P", "u_N"], ControllerFMUOutput] = Field(
+        ..., description="{u: ...} (then u_P = u, u_N = -u) or {u_P: ..., u_N: ...}")
+    parameters: dict[str, Union[float, ParameterValue]] = Field(
+        default_factory=dict, description="FMU parameters by name; a bare number is in the FMU's "
+                                          "declared unit, {value, unit} is converted to it")
+    isolation: Literal["none", "process"] = Field(
+        "none", description="'process' loads the FMU in a worker process")
+    timeout_s: float = Field(30.0, gt=0, description="with isolation: process, the longest an FMI call may take")
+
+    @model_validator(mode="after")
+    def _outs(self):
+        keys = set(self.outputs)
+        if keys not in ({"u"}, {"u_P", "u_N"}):
+            raise ValueError("outputs: give either 'u' or both 'u_P' and 'u_N'")
+        return self
+
+
 class Criterion(_Strict):
     min: float | None = None
     max: float | None = None
@@ -232,11 +275,12 @@ class Criterion(_Strict):
 
 
 class ControllerSpec(_Strict):
-    """One controller to evaluate. Exactly one of ``ism`` or ``cf``."""
+    """One controller to evaluate. Exactly one of ``ism``, ``cf`` or ``fmu``."""
 
     name: str = Field(..., min_length=1, max_length=40, pattern=r"^[A-Za-z0-9_.-]+$")
     ism: ISMSettings | None = None
     cf: CFSettings | None = None
+    fmu: ControllerFMUSettings | None = Field(None, description="a controller FMU (docs/vendor-fmus.md)")
     criteria: dict[MetricName, Criterion] = Field(default_factory=dict,  # type: ignore[valid-type]
                                                   description="acceptance bounds on metrics")
     transport: Literal["unix", "tcp"] = "unix"
@@ -244,18 +288,18 @@ class ControllerSpec(_Strict):
 
     @model_validator(mode="after")
     def _one_kind(self):
-        kinds = [k for k in ("ism", "cf") if getattr(self, k) is not None]
+        kinds = [k for k in ("ism", "cf", "fmu") if getattr(self, k) is not None]
         if len(kinds) != 1:
-            raise ValueError("a controller needs exactly one of 'ism' or 'cf'")
+            raise ValueError("a controller needs exactly one of 'ism' or 'cf' (built-in) or 'fmu'")
         return self
 
     @property
     def kind(self) -> str:
-        return "ism" if self.ism is not None else "cf"
+        return "ism" if self.ism is not None else ("cf" if self.cf is not None else "fmu")
 
     @property
     def settings(self) -> BaseModel:
-        return self.ism if self.ism is not None else self.cf
+        return self.ism if self.ism is not None else (self.cf if self.cf is not None else self.fmu)
 
 
 class DesignModel(_Strict):

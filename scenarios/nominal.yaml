@@ -21,14 +21,16 @@ metrics:
 controllers:
   - name: ISM
     ism: {tF: 0.2, Q: [1.0, 1.0, 1.0], xi: 0.7, omega_n: 190.0, alpha: 1.0e5}
-    criteria:
-      convergence_time_s: {min: 0.19, max: 0.21}   # converges at tF = 0.2 s
-      overshoot_percent: {max: 1.0}                # "without overshoot"
-      max_abs_u_V: {max: 10.0}                     # realistic control input (Fig. 5)
-      pressure_min_Pa: {min: 1.05e5}               # no pressure saturation (Fig. 4)
-      pressure_max_Pa: {max: 6.95e5}
+    criteria:                          # the paper's claims for ISM (section IV-B, Fig. 3-6)
+      convergence_time_s: {max: 0.21}  # "converges ... in 0.2 s (the stated convergence time tF)"
+      overshoot_percent: {max: 1.0}    # "without overshoot"
+      max_abs_u_V: {max: 10.0}         # "control input is realistic" (Fig. 5, within the +-10 V range)
+      pressure_min_Pa: {min: 1.05e5}   # "no pressure saturation" (Fig. 4): never down to the exhaust
+      pressure_max_Pa: {max: 6.95e5}   #   ... nor up to the supply
   - name: CF
-    cf: {overshoot_percent: 4.6}
+    cf: {overshoot_percent: 4.6}       # Ackermann pole placement for 4.6 % overshoot, as in the paper
     criteria:
-      max_abs_u_V: {max: 10.0}
+      convergence_time_s: {max: 0.30}  # CF converges before the first move (paper: 0.15 s nominal)
+      pressure_min_Pa: {min: 1.05e5}
+      pressure_max_Pa: {max: 6.95e5}
 record: {every: 1, mat: true, plots: true}

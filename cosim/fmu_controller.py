@@ -1,0 +1,236 @@
+"""A controller exported as an FMU (e.g. a discrete controller from Simulink), stepped at h.
+
+The scenario maps the FMU's inputs onto the signals the master has at t_k (the time, the
+measurements, the reference and its derivatives) and its outputs onto the command (``u``, applied as
+u_P = u, u_N = -u, or ``u_P`` and ``u_N``), with units converted as for a plant FMU.
+
+Timing, per communication point t_k (docs/master.md, "Controller FMUs"): set the FMU's inputs from
+the measurements and the reference at t_k, call doStep(t_k, h), read its outputs: that is u_k. This
+is the built-in controllers' zero-delay semantics (the controller reacts within the sample);
+``controller_delay_steps`` applies on top, in the master.
+
+:class:`FMUControllerPlan` reads the model description and checks the whole mapping (all problems at
+once) without loading the binary; :class:`FMUController` runs it with the duck-typed interface the
+master uses for controllers (``output_names``, ``pid``, ``step(t, meas)``, ``close()``).
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from .binding import CosimWarning, MappingError, _resolve_unit
+from .errors import CosimError
+from .fmu import FMUSlave, capabilities, once_per_process, review_capabilities
+from .units import conversion, parse_unit
+
+# the signals a controller FMU input may take, with their SI units; the first 8 come from the master
+# (t and the measurements, in the master's order), the last 4 from the reference trajectory
+SIGNAL_UNITS = {"t": "s", "y": "m", "v": "m/s", "a": "m/s2", "p_P": "Pa", "p_N": "Pa", "T_P": "K", "T_N": "K",
+                "y_d": "m", "v_d": "m/s", "a_d": "m/s2", "j_d": "m/s3"}
+_SIGNAL_INDEX = {n: i for i, n in enumerate(SIGNAL_UNITS)}
+
+
+def controller_fmu_path(sc, spec) -> Path:
+    p = Path(spec.fmu.path)
+    if not p.is_absolute():
+        p = Path(getattr(sc, "_base_dir", Path("."))) / p
+    if not p.is_file():
+        raise CosimError(f"{getattr(sc, '_source', 'scenario')}: controllers.{spec.name}.fmu.path: "
+                         f"file not found: {p}")
+    return p
+
+
+class FMUControllerPlan:
+    """The checked mapping of a controller FMU (no binary loaded). Raises :class:`MappingError`
+    listing every problem at once."""
+
+    def __init__(self, sc, spec):
+        self.sc, self.spec, self.name = sc, spec, spec.name
+        f = spec.fmu
+        self.path = controller_fmu_path(sc, spec)
+        self.label = f"controller {spec.name}"
+        probe = FMUSlave(self.path, label=self.label, kind="auto")
+        where0 = f"controllers.{spec.name}.fmu"
+        if probe.md.coSimulation is None:
+            raise CosimError(f"{self.path}: {where0}: a controller FMU must offer co-simulation "
+                             f"(it offers Model Exchange only)")
+        probe.kind = "CoSimulation"
+        probe.iface = probe.md.coSimulation
+        self.md, self.slave_probe = probe.md, probe
+        self.capabilities = capabilities(probe.md, "CoSimulation")
+        self.notes = review_capabilities(probe.md, "CoSimulation", self.path, sc.time.step)
+        self.isolation = f.isolation
+        if self.isolation == "none" and once_per_process(probe.md, "CoSimulation"):
+            self.isolation = "process"
+            self.notes.append(f"{self.path.name} declares canBeInstantiatedOnlyOncePerProcess: it runs "
+                              f"in a worker process (isolation: process)")
+        problems: list[str] = []
+        # inputs: FMU input <- signal (SI) converted into the FMU's unit
+        self.in_names, self.in_src, in_g, in_b = [], [], [], []
+        for fmu_name, m in f.inputs.items():
+            where = f"{where0}.inputs.{fmu_name}"
+            var = probe.vars.get(fmu_name)
+            if var is None:
+                problems.append(f"{where}: the FMU has no variable '{fmu_name}'")
+                continue
+            if var.causality != "input":
+                problems.append(f"{where}: '{fmu_name}' is not an input of the FMU (causality {var.causality})")
+                continue
+            unit = _resolve_unit(probe, var, m.unit, where, problems)
+            g, b = 1.0, 0.0
+            if unit is not None:
+                try:
+                    g, b = conversion(parse_unit(SIGNAL_UNITS[m.signal]), unit, f"{where} ({m.signal})")
+                except CosimError as e:
+                    problems.append(str(e))
+            self.in_names.append(fmu_name)
+            self.in_src.append(_SIGNAL_INDEX[m.signal])
+            in_g.append(g)
+            in_b.append(b)
+        undriven = [v.name for v in probe.md.modelVariables if v.causality == "input" and v.name not in f.inputs]
+        if undriven:
+            self.notes.append(f"{self.path.name}: inputs left at their start values: {', '.join(undriven)}")
+        # outputs: FMU output (its unit) -> V
+        self.out_keys, self.out_names, out_g, out_b = [], [], [], []
+        for key, m in f.outputs.items():
+            where = f"{where0}.outputs.{key}"
+            var = probe.vars.get(m.name)
+            if var is None:
+                problems.append(f"{where}: the FMU has no variable '{m.name}'")
+                continue
+            if var.causality != "output":
+                problems.append(f"{where}: '{m.name}' is not an output of the FMU (causality {var.causality})")
+                continue
+            unit = _resolve_unit(probe, var, m.unit, where, problems)
+            g, b = 1.0, 0.0
+            if unit is not None:
+                try:
+                    g, b = conversion(unit, parse_unit("V"), f"{where} ({m.name})")
+                except CosimError as e:
+                    problems.append(str(e))
+            self.out_keys.append(key)
+            self.out_names.append(m.name)
+            out_g.append(g)
+            out_b.append(b)
+        # parameters: a bare number is in the FMU's unit; {value, unit} is converted to it
+        self.parameters = {}
+        for pname, raw in f.parameters.items():
+            where = f"{where0}.parameters.{pname}"
+            var = probe.vars.get(pname)
+            if var is None:
+                problems.append(f"{where}: the FMU has no variable '{pname}'")
+                continue
+            if var.causality not in ("parameter", "input") or var.type not in ("Real", "Float64"):
+                problems.append(f"{where}: '{pname}' is not a real parameter (causality {var.causality}, "
+                                f"type {var.type})")
+                continue
+            if isinstance(raw, (int, float)):
+                self.parameters[pname] = float(raw)
+                continue
+            unit = _resolve_unit(probe, var, None, where, problems)
+            if unit is None:
+                problems.append(f"{where}: the FMU declares no unit for '{pname}', so {raw.value} {raw.unit} "
+                                f"cannot be converted; give a bare number in the FMU's unit")
+                continue
+            try:
+                g, b = conversion(parse_unit(raw.unit), unit, where)
+            except CosimError as e:
+                problems.append(str(e))
+                continue
+            self.parameters[pname] = g * raw.value + b
+        if problems:
+            raise MappingError(f"{self.path.name}: controller {spec.name}: mapping problems ({len(problems)}): "
+                               + "; ".join(problems), problems)
+        self.in_src = np.array(self.in_src, dtype=int)
+        self.in_g, self.in_b = np.array(in_g), np.array(in_b)
+        self.out_g, self.out_b = np.array(out_g), np.array(out_b)
+        self.uses_reference = bool(np.any(self.in_src >= 8)) if len(self.in_src) else False
+
+    def describe(self) -> dict:
+        f = self.spec.fmu
+        return {"kind": "fmu", "fmu": str(self.path), "fmi_version": self.md.fmiVersion,
+                "model_name": self.md.modelName, "isolation": self.isolation,
+                "inputs": {k: m.signal for k, m in f.inputs.items()},
+                "outputs": {k: m.name for k, m in f.outputs.items()},
+                "parameters": self.parameters,
+                "note": "an FMU controller is used as exported; there is no design to compute"}
+
+
+class FMUController:
+    """A controller FMU stepped by the master (same duck-typed interface as the controller link)."""
+
+    def __init__(self, plan: FMUControllerPlan):
+        from controller.trajectory import trajectory_from_spec
+
+        self.plan = plan
+        sc = plan.sc
+        single = plan.out_keys == ["u"]
+        self.output_names = ("u_P", "u_N", "u") if single else ("u_P", "u_N")
+        self._single = single
+        self._order = [plan.out_keys.index(k) for k in (["u"] if single else ["u_P", "u_N"])]
+        self._traj = trajectory_from_spec(sc.reference)
+        self._h = sc.time.step
+        self._sig = np.zeros(len(SIGNAL_UNITS))
+        self._res = np.zeros(len(self.output_names))
+        for n in plan.notes:
+            warnings.warn(n, CosimWarning, stacklevel=2)
+        if plan.isolation == "process":
+            from .isolation import ProcessSlave
+
+            self.slave = ProcessSlave(plan.path, label=plan.label, timeout_s=plan.spec.fmu.timeout_s,
+                                      kind="CoSimulation")
+            self.pid = self.slave.pid
+        else:
+            self.slave = FMUSlave(plan.path, label=plan.label, kind="CoSimulation")
+            self.pid = os.getpid()
+        try:
+            s = self.slave
+            s.instantiate()
+            s.set_parameters(plan.parameters)
+            # the master also steps the controller at the last sample t_N (for u_N): stop at t_N + h
+            s.initialize(sc.time.start, sc.time.stop + sc.time.step)
+            self._out = s.resolve_outputs(plan.out_names)
+            self._in = s.resolve_inputs(plan.in_names)
+        except BaseException:
+            self.slave.close()
+            raise
+
+    def step(self, t: float, meas: np.ndarray) -> np.ndarray:
+        sig = self._sig
+        sig[0] = t
+        sig[1:8] = meas
+        if self.plan.uses_reference:
+            sig[8:12] = self._traj.eval(t)
+        p = self.plan
+        if len(self._in):
+            self._in[:] = p.in_g * sig[p.in_src] + p.in_b
+        s = self.slave
+        s.write_inputs()
+        s.do_step(t, self._h)
+        raw = s.read_outputs()
+        u = p.out_g * raw + p.out_b
+        res = self._res
+        if self._single:
+            res[0] = u[self._order[0]]
+            res[1] = -res[0]
+            res[2] = res[0]
+        else:
+            res[0] = u[self._order[0]]
+            res[1] = u[self._order[1]]
+        return res
+
+    def close(self) -> None:
+        self.slave.close()
+
+
+def make_fmu_controller(sc, spec):
+    """Check the mapping now (errors before any run starts); return the factory the master calls."""
+    plan = FMUControllerPlan(sc, spec)
+    return lambda: FMUController(plan)
+
+
+__all__ = ["FMUController", "FMUControllerPlan", "make_fmu_controller", "SIGNAL_UNITS"]

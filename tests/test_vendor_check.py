@@ -1,0 +1,143 @@
+"""Issue 6, part 4: ``cosim check FMU [--scenario SCENARIO]`` on good and bad FMUs."""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+import yaml
+
+from _fixtures import isolated_cache  # noqa: F401
+from cosim.cli import main
+
+HERE = Path(__file__).parent
+_spec = importlib.util.spec_from_file_location("build_c", HERE / "fmus" / "build_c.py")
+build_c = importlib.util.module_from_spec(_spec)
+sys.modules.setdefault("build_c", build_c)
+_spec.loader.exec_module(build_c)
+
+JACK = {"u_P": {"name": "valveP.u"}, "u_N": {"name": "valveN.u"},
+        "y": {"name": "jack.x_piston", "unit": "mm"}, "v": {"name": "jack.v_piston"},
+        "a": {"name": "jack.a_piston"}, "p_P": {"name": "chamberP.p"}, "p_N": {"name": "chamberN.p"},
+        "T_P": {"constant": 293.15}, "T_N": {"constant": 293.15}}
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory):
+    out = tmp_path_factory.mktemp("vendor_check")
+    return {"jack": build_c.build_c_fmu("vendor_jack", out, "2.0"),
+            "jack3": build_c.build_c_fmu("vendor_jack", out, "3.0"),
+            "vc": build_c.build_c_fmu("vendor_controller", out, "2.0")}
+
+
+def _rewrite(src: Path, dst: Path, rename=None, xml=None) -> Path:
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for info in zin.infolist():
+            data = zin.read(info.filename)
+            name = rename(info.filename) if rename else info.filename
+            if info.filename == "modelDescription.xml" and xml:
+                data = xml(data.decode()).encode()
+            zout.writestr(name, data)
+    return dst
+
+
+def _check(capsys, *args):
+    rc = main(["check", *map(str, args)])
+    return rc, capsys.readouterr().out
+
+
+def _scenario(tmp_path, fmu, signals=JACK, controllers=None):
+    d = {"name": "chk", "plant": {"fmu": str(fmu), "signals": signals},
+         "controllers": controllers or [{"name": "CF", "cf": {}}]}
+    p = tmp_path / "chk.yaml"
+    p.write_text(yaml.safe_dump(d))
+    return p
+
+
+@pytest.mark.parametrize("key", ["jack", "jack3"])
+def test_good_fmu(fmus, capsys, key):
+    rc, out = _check(capsys, fmus[key])
+    assert rc == 0, out
+    assert "archive: ok" in out and "fmpy validation: ok" in out and "binaries: ok" in out
+    assert re.search(r"CoSimulation \(vendor_jack\): needsExecutionTool=no, canBeInstantiatedOnlyOncePerProcess=no, "
+                     r"canHandleVariableCommunicationStepSize=yes", out)
+    assert "ModelExchange (vendor_jack)" in out
+    assert out.rstrip().endswith("result: OK")
+
+
+def test_good_fmu_with_a_complete_mapping(fmus, capsys, tmp_path):
+    rc, out = _check(capsys, fmus["jack"], "--scenario", _scenario(tmp_path, fmus["jack"]))
+    assert rc == 0, out
+    assert "plant: ok (mapping complete for closed loop, units convert)" in out
+    assert "y <- jack.x_piston x 0.001" in out and "p_P <- chamberP.p x 100000" in out
+    assert "u_P [V] -> valveP.u x 1" in out
+
+
+def test_incomplete_mapping_is_listed_with_what_to_change(fmus, capsys, tmp_path):
+    sig = {"u_P": {"name": "valveP.u"}, "u_N": {"name": "valveN.u"}, "y": {"name": "jack.x_piston", "unit": "bar"}}
+    rc, out = _check(capsys, fmus["jack"], "--scenario", _scenario(tmp_path, fmus["jack"], sig))
+    assert rc == 1
+    assert "plant: PROBLEM (2 mapping problem(s))" in out
+    assert "the FMU lacks v, a, p_P, p_N, T_P, T_N -> map each under plant.signals" in out
+    assert "unit 'bar' in the mapping is incompatible with 'mm'" in out
+    assert "result: 2 problem(s):" in out
+
+
+def test_controller_fmu_mapping(fmus, capsys, tmp_path):
+    ctrl = [{"name": "V", "fmu": {"path": str(fmus["vc"]), "outputs": {"u": {"name": "cmd.u"}},
+                                  "inputs": {"meas.y": {"signal": "y"}, "meas.v": {"signal": "v"},
+                                             "meas.a": {"signal": "a"}, "ref.y": {"signal": "y_d"}}}}]
+    rc, out = _check(capsys, fmus["vc"], "--scenario", _scenario(tmp_path, fmus["jack"], controllers=ctrl))
+    assert rc == 0, out
+    assert "controller V: ok (mapping complete, units convert)" in out
+    assert "meas.y <- y [m] x 1000" in out and "u [V] <- cmd.u x 1" in out
+    ctrl[0]["fmu"]["inputs"]["meas.q"] = {"signal": "t"}
+    rc, out = _check(capsys, fmus["vc"], "--scenario", _scenario(tmp_path, fmus["jack"], controllers=ctrl))
+    assert rc == 1 and "no variable 'meas.q'" in out
+
+
+def test_missing_platform_binary(fmus, capsys, tmp_path):
+    bad = _rewrite(fmus["jack"], tmp_path / "win.fmu",
+                   rename=lambda n: n.replace("binaries/linux64/vendor_jack.so", "binaries/win64/vendor_jack.dll"))
+    rc, out = _check(capsys, bad)
+    assert rc == 1
+    assert "binaries: PROBLEM (this machine needs binaries/linux64; the archive has win64)" in out
+    assert "no binary for this machine (binaries/linux64/vendor_jack.so missing" in out
+    assert "export the FMU for linux64" in out
+
+
+def test_needs_execution_tool(fmus, capsys, tmp_path):
+    bad = _rewrite(fmus["jack"], tmp_path / "tool.fmu",
+                   xml=lambda x: x.replace("<CoSimulation ", '<CoSimulation needsExecutionTool="true" '))
+    rc, out = _check(capsys, bad)
+    assert rc == 1 and "CoSimulation: needsExecutionTool=true" in out and "export a standalone FMU" in out
+
+
+def test_fmpy_validation_problems(fmus, capsys, tmp_path):
+    bad = _rewrite(fmus["jack"], tmp_path / "invalid.fmu",
+                   xml=lambda x: x.replace('unit="mm"', 'unit="furlong"', 1))
+    rc, out = _check(capsys, bad)
+    assert rc == 1
+    assert "fmpy validation: PROBLEM" in out and "furlong" in out
+
+
+def test_unsafe_archive(capsys, tmp_path):
+    bad = tmp_path / "slip.fmu"
+    with zipfile.ZipFile(bad, "w") as zf:
+        zf.writestr("modelDescription.xml", "<x/>")
+        zf.writestr("../../evil", "x")
+    rc, out = _check(capsys, bad)
+    assert rc == 1 and "archive: PROBLEM" in out and "escapes the extraction folder" in out
+
+
+def test_usage_errors_exit_2(fmus, capsys, tmp_path):
+    assert main(["check", str(tmp_path / "none.fmu")]) == 2
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nplant: {fmu: 3, nope: 1}\n")
+    assert main(["check", str(fmus["jack"]), "--scenario", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "FMU file not found" in err and "bad.yaml:2: plant.fmu" in err

@@ -1,0 +1,168 @@
+"""Issue 6, part 5: a vendor FMU that crashes (abort) or hangs in doStep, run with
+``isolation: process``, ends its run with a clear message naming the FMU, the last FMI call and the
+time; the master survives, the results so far stay on disk, and the next run works. FMU archives
+whose members would escape the extraction folder are refused before anything is extracted."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import stat
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from _fixtures import isolated_cache  # noqa: F401
+from cosim.api import run_scenario
+from cosim.errors import CosimError, SimulationFault
+from cosim.fmu import cache_root, check_archive, extract_fmu
+from cosim.recording import read_timeseries
+from cosim.scenario import parse_scenario
+
+HERE = Path(__file__).parent
+_spec = importlib.util.spec_from_file_location("build_c", HERE / "fmus" / "build_c.py")
+build_c = importlib.util.module_from_spec(_spec)
+sys.modules.setdefault("build_c", build_c)
+_spec.loader.exec_module(build_c)
+
+JACK = {"u_P": {"name": "valveP.u"}, "u_N": {"name": "valveN.u"},
+        "y": {"name": "jack.x_piston", "unit": "mm"}, "v": {"name": "jack.v_piston"},
+        "a": {"name": "jack.a_piston"}, "p_P": {"name": "chamberP.p"}, "p_N": {"name": "chamberN.p"},
+        "T_P": {"constant": 293.15}, "T_N": {"constant": 293.15}}
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory):
+    out = tmp_path_factory.mktemp("vendor_iso")
+    return {n: build_c.build_c_fmu(n, out, "2.0") for n in ("crash", "hang", "vendor_jack")}
+
+
+def _sc(fmu, stop=1.0, timeout_s=30.0, name="iso", **params):
+    return parse_scenario({
+        "name": name, "plant": {"fmu": str(fmu), "signals": JACK, "isolation": "process",
+                                "timeout_s": timeout_s, "parameters": params},
+        "time": {"stop": stop, "step": 0.001},
+        "open_loop": {"name": "ol", "u_P": {"type": "constant", "value": 1.0},
+                      "u_N": {"type": "constant", "value": -1.0}},
+        "record": {"mat": False, "plots": False}}, "test")
+
+
+def _partial(out: Path, name: str, t_fault: float):
+    folder = out / name / "ol"
+    man = json.loads((folder / "manifest.json").read_text())
+    assert man["complete"] is False and man["error"]
+    d = read_timeseries(folder / "timeseries.csv")
+    assert d["time"][-1] == pytest.approx(t_fault, abs=1e-9)   # every sample up to the fault
+    assert len(d["time"]) == round(t_fault / 1e-3) + 1
+    return man
+
+
+def test_crash_ends_the_run_and_the_master_survives(fmus, tmp_path):
+    with pytest.raises(SimulationFault) as e:
+        run_scenario(_sc(fmus["crash"], crash_at=0.6), out=tmp_path, progress=False)
+    msg = str(e.value)
+    assert "\n" not in msg
+    assert "crash.fmu" in msg and "fmi2DoStep" in msg and "t=0.6 s" in msg
+    assert "died (signal SIGABRT)" in msg
+    assert e.value.time == pytest.approx(0.6)
+    man = _partial(tmp_path, "iso", 0.6)
+    assert man["fmu"]["worker_pid"] not in (None, os.getpid())
+    # the master process goes on: a second run in this same process works
+    res = run_scenario(_sc(fmus["vendor_jack"], stop=0.2, name="after"), out=tmp_path, progress=False)[0]
+    assert res.complete and res.dataframe()["y"].iloc[-1] > 0
+
+
+def test_hang_is_cut_by_the_timeout(fmus, tmp_path):
+    t0 = time.monotonic()
+    with pytest.raises(SimulationFault) as e:
+        run_scenario(_sc(fmus["hang"], timeout_s=0.5, hang_at=0.55), out=tmp_path, progress=False)
+    assert time.monotonic() - t0 < 10
+    msg = str(e.value)
+    assert "hang.fmu" in msg and "did not answer fmi2DoStep within 0.5 s" in msg and "t=0.55 s" in msg
+    assert "process killed" in msg
+    _partial(tmp_path, "iso", 0.55)
+    res = run_scenario(_sc(fmus["vendor_jack"], stop=0.1, name="after"), out=tmp_path, progress=False)[0]
+    assert res.complete
+
+
+def test_crash_via_the_cli_exits_3_with_partial_results(fmus, tmp_path, capsys):
+    import yaml
+
+    from cosim.cli import main
+
+    d = _sc(fmus["crash"], stop=0.2, crash_at=0.1).model_dump(mode="json", exclude_defaults=True)
+    path = tmp_path / "crash.yaml"
+    path.write_text(yaml.safe_dump(d))
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 3
+    err = capsys.readouterr().err
+    assert "fmi2DoStep" in err and "crash.fmu" in err and "partial results kept" in err
+
+
+# -- archives ---------------------------------------------------------------------------------------
+
+def _zip(path: Path, members: list[tuple[str, bytes, int]]) -> Path:
+    with zipfile.ZipFile(path, "w") as zf:
+        for name, data, mode in members:
+            info = zipfile.ZipInfo(name)
+            info.create_system = 3
+            info.external_attr = mode << 16
+            zf.writestr(info, data)
+    return path
+
+
+MD = b'<?xml version="1.0"?><fmiModelDescription fmiVersion="2.0" modelName="x" guid="{0}"/>'
+
+
+@pytest.mark.parametrize("member,mode,why", [
+    ("../evil.txt", 0o100644, "escapes the extraction folder"),
+    ("resources/../../evil.txt", 0o100644, "escapes the extraction folder"),
+    ("/tmp/evil.txt", 0o100644, "absolute path"),
+    ("C:/evil.txt", 0o100644, "absolute path"),
+    ("resources/link", stat.S_IFLNK | 0o777, "symbolic link"),
+])
+def test_unsafe_archive_members_are_refused(tmp_path, monkeypatch, member, mode, why):
+    monkeypatch.chdir(tmp_path)
+    bad = _zip(tmp_path / "bad.fmu", [("modelDescription.xml", MD, 0o100644),
+                                        (member, b"/etc/passwd" if "link" in member else b"x", mode)])
+    with pytest.raises(CosimError, match=why):
+        check_archive(bad)
+    before = set(os.listdir(tmp_path))
+    fmu_cache = cache_root() / "fmu"
+    cached = set(os.listdir(fmu_cache)) if fmu_cache.is_dir() else set()
+    with pytest.raises(CosimError, match=why):
+        extract_fmu(bad)
+    assert set(os.listdir(tmp_path)) == before                  # nothing in the working directory
+    assert not (tmp_path.parent / "evil.txt").exists() and not Path("/tmp/evil.txt").exists()
+    after = set(os.listdir(fmu_cache)) if fmu_cache.is_dir() else set()
+    assert after == cached                                      # nor in the cache
+    # and a run on it stops before anything is written
+    sc = _sc(bad)
+    with pytest.raises(CosimError, match=why):
+        run_scenario(sc, out=tmp_path / "out", progress=False)
+    assert not (tmp_path / "out").exists()
+
+
+def test_good_fmu_is_extracted_into_the_cache_not_the_working_directory(fmus, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    folder, sha = extract_fmu(fmus["vendor_jack"])
+    assert folder.is_relative_to(cache_root()) and (folder / "modelDescription.xml").is_file()
+    assert os.listdir(tmp_path) == []
+
+
+def test_model_exchange_in_a_worker_gives_the_same_run(fmus, tmp_path_factory, tmp_path):
+    """ME is integrated inside the worker (CVode there): identical samples to the in-process run."""
+    jack3 = build_c.build_c_fmu("vendor_jack", tmp_path_factory.mktemp("iso3"), "3.0")
+    runs = []
+    for iso in ("none", "process"):
+        sc = _sc(jack3, stop=0.2, name=f"me_{iso}")
+        sc.plant.kind, sc.plant.isolation = "ModelExchange", iso
+        res = run_scenario(sc, out=tmp_path, progress=False)[0]
+        man = json.loads((res.directory / "manifest.json").read_text())
+        assert man["fmu"]["kind"] == "ModelExchange"
+        runs.append(res.dataframe())
+    for col in ("y", "v", "p_P", "p_N"):
+        assert (runs[0][col] == runs[1][col]).all(), col
