@@ -20,17 +20,53 @@ def run_names(sc: Scenario) -> list[str]:
 
 def run_scenario(sc: Scenario, controller: str | None = None, out: str | Path = "results",
                  progress: bool = True) -> list[RunResult]:
-    """Run every controller of ``sc`` (or only ``controller``); one RunResult each."""
+    """Run every controller of ``sc`` (or only ``controller``); one RunResult each.
+
+    The controller processes are started together, in the background, while the plant loads, so
+    their start-up costs overlap. A run that stops on a fault does not stop the others: when every
+    run is done, the first fault is raised again, with ``.results`` holding all the results."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from .errors import SimulationFault
+
     names = run_names(sc)
     if controller is not None and controller not in names:
         raise CosimError(f"--controller {controller}: no such controller in {sc.name} "
                          f"(available: {', '.join(names)})")
-    results = []
-    for name in names:
-        if controller is not None and name != controller:
-            continue
-        results.append(run_one(sc, name, _factory(sc, name), Path(out), progress=progress))
+    names = [n for n in names if controller is None or n == controller]
+    factories = {n: _factory(sc, n) for n in names}  # every input checked before anything starts
+    spawned = [n for n in names if _spawns_process(sc, n)]
+    results, faults, used = [], [], set()
+    pool = ThreadPoolExecutor(max_workers=max(1, len(spawned)), thread_name_prefix="controller-start")
+    futures = {n: pool.submit(factories[n]) for n in spawned}
+    try:
+        for name in names:
+            fut = futures.get(name)
+
+            def make(name=name, fut=fut):
+                used.add(name)
+                return fut.result() if fut is not None else factories[name]()
+            try:
+                results.append(run_one(sc, name, make, Path(out), progress=progress))
+            except SimulationFault as e:
+                faults.append(e)
+                res = getattr(e, "result", None)
+                if res is not None:
+                    results.append(res)
+    finally:
+        for name, fut in futures.items():
+            if name not in used:  # never handed to a run (an error or Ctrl-C stopped us first)
+                fut.add_done_callback(lambda f: f.exception() is None and f.result().close())
+        pool.shutdown(wait=False)
+    if faults:
+        faults[0].results = results  # type: ignore[attr-defined]
+        raise faults[0]
     return results
+
+
+def _spawns_process(sc: Scenario, name: str) -> bool:
+    spec = next((c for c in sc.controllers if c.name == name), None)
+    return spec is not None and spec.kind in ("ism", "cf")
 
 
 def _factory(sc: Scenario, name: str):

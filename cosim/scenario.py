@@ -31,6 +31,7 @@ METRIC_NAMES = (
     "wall_time_s", "realtime_factor",
 )
 MetricName = Literal[METRIC_NAMES]  # type: ignore[valid-type]
+PAPER_CLAIM_IDS = ("cf_overshoot_grows_with_mass", "ism_steady_state_error_less_sensitive_to_mass")
 
 
 class _Strict(BaseModel):
@@ -417,6 +418,23 @@ class Scenario(_Strict):
     seed: int = Field(0, ge=0)
     metrics: MetricSettings = Field(default_factory=MetricSettings)
     record: RecordSpec = Field(default_factory=RecordSpec)
+    known_deviations: dict[str, str] = Field(
+        default_factory=dict,
+        description="acceptance criteria ('<controller>.<metric>') or paper claims (claim id) that are "
+                    "known not to hold on this plant, each with the reason (a docs reference). They are "
+                    "still evaluated and reported as failing, but do not fail 'cosim compare'")
+
+    @model_validator(mode="after")
+    def _known(self):
+        for key in self.known_deviations:
+            if key in PAPER_CLAIM_IDS:
+                continue
+            ctrl, _, metric = key.partition(".")
+            spec = next((c for c in self.controllers if c.name == ctrl), None)
+            if spec is None or metric not in spec.criteria:
+                raise ValueError(f"known_deviations: '{key}' is neither '<controller>.<metric>' of a "
+                                 f"criterion in this scenario nor a paper claim ({', '.join(PAPER_CLAIM_IDS)})")
+        return self
 
     @model_validator(mode="after")
     def _runs(self):
