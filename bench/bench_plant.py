@@ -159,7 +159,7 @@ def child(unzip_dir: str, fmu: str, u_file: str, repeat: int) -> None:
         "imports_s": t_imports, "init_s": t_init, "first_step_s": t_first,
         "first_run_wall_s": wall, "sim_s": sim_s, "warm_wall_s": warm,
         "doStep_us": do_step_us, "getReal7_us": get_us, "final_y": y[0],
-    }))
+    }), flush=True)  # flushed now: see the note on exit crashes in docs/plant.md
 
 
 def main() -> int:
@@ -190,8 +190,12 @@ def main() -> int:
             cmd = [sys.executable, __file__, "--repeat", str(args.repeat), "--child", str(unzip), str(fmu),
                    str(td / "u.npy")]
             t0 = time.perf_counter()
-            out = subprocess.run(cmd, capture_output=True, text=True, check=True)
-            r = json.loads(out.stdout.strip().splitlines()[-1])
+            out = subprocess.run(cmd, capture_output=True, text=True)
+            lines = [ln for ln in out.stdout.strip().splitlines() if ln.startswith("{")]
+            if not lines:
+                raise SystemExit(f"benchmark child failed ({out.returncode}):\n{out.stderr[-3000:]}")
+            r = json.loads(lines[-1])
+            r["exit_code"] = out.returncode
             r["process_wall_s"] = time.perf_counter() - t0
             results[label] = r
     if args.accuracy:
@@ -212,7 +216,8 @@ def main() -> int:
         print(f"  warm runs: median {np.median(warm) / sim * 1e3:.1f} ms, best {warm.min() / sim * 1e3:.1f} ms "
               f"per simulated s  -> {sim / np.median(warm):.0f}x real time")
         print(f"  per call (warm): doStep {r['doStep_us']:.1f} us, getReal(7) {r['getReal7_us']:.1f} us")
-        print(f"  whole process wall                {r['process_wall_s']:8.2f} s")
+        print(f"  whole process wall                {r['process_wall_s']:8.2f} s"
+              + ("" if r["exit_code"] == 0 else f"  (child exit code {r['exit_code']}: crashed at exit)"))
     return 0
 
 
