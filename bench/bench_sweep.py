@@ -148,10 +148,20 @@ def main(argv=None) -> int:
                 all_rows += rows
                 print(f"{kind:5s} {w} worker(s): {n} runs of {args.stop:g} s in {wall:6.2f} s = "
                       f"{n / wall:5.2f} runs/s ({failed} failed)", flush=True)
+        if args.spin_us is None:  # 1 worker with the link settings of 2 workers (blocking, no spin)
+            for rep in range(args.repeat):
+                wall, n, failed, _ = throughput(path, args.stop, 1, d / f"local1-block-{rep}", None, 0.0)
+                walls.setdefault(("local-block", 1), []).append(wall)
+                print(f"local 1 worker(s), link blocking: {n} runs in {wall:6.2f} s = {n / wall:5.2f} runs/s",
+                      flush=True)
         t1 = min(walls[("local", 1)])
         t2 = min(walls[("local", 2)])
         print(f"parallel efficiency on 2 workers (best of {args.repeat}): T1 / (2 T2) = "
               f"{t1:.2f} / (2 x {t2:.2f}) = {100 * t1 / (2 * t2):.0f} %")
+        if ("local-block", 1) in walls:
+            tb = min(walls[("local-block", 1)])
+            print(f"  at equal link settings (1 worker also blocking): {tb:.2f} / (2 x {t2:.2f}) = "
+                  f"{100 * tb / (2 * t2):.0f} %")
         if args.dask:
             td = min(walls[("dask", 2)])
             print(f"dask LocalCluster, 2 workers: {td:.2f} s ({100 * t1 / (2 * td):.0f} % efficiency)")

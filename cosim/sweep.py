@@ -450,6 +450,8 @@ class ControllerServer:
         pkg_root = str(Path(__import__("controller").__file__).resolve().parents[1])
         env = dict(os.environ)
         env["PYTHONPATH"] = pkg_root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        for k, v in ONE_THREAD_ENV.items():
+            env.setdefault(k, v)
         cmd = [sys.executable, "-m", "controller.serve", "--listen", f"unix:{self.tmpdir}/ctl.sock", "--forever",
                "--parent-pid", str(os.getpid()), "--spin-us", str(self.spin_us), "--remove-dir", self.tmpdir]
         with open(os.path.join(self.tmpdir, "stderr.log"), "wb") as log:
@@ -536,6 +538,12 @@ def _manifest_fmu_sha(run_dir) -> str | None:
         return None
 
 
+#: BLAS/OpenMP thread pools of one thread in workers and controller servers. With several processes
+#: per core, multi-threaded BLAS on the controllers' small matrices spins and oversubscribes the
+#: cores (the CF design took 0.05-0.3 s instead of 0.03 s here). Dask's nanny sets the same
+#: variables by default (distributed.nanny.pre-spawn-environ). A value already set is kept.
+ONE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
 _BUSY = False
 
 
@@ -548,7 +556,11 @@ def _on_sigint(signum, frame):  # pragma: no cover - runs in workers
 def _warm_worker() -> None:  # pragma: no cover - runs in workers
     """Process initializer: import the heavy modules once per worker process; Ctrl-C handling."""
     import signal
+    import sys
 
+    if "numpy" not in sys.modules:  # only effective before numpy loads its BLAS
+        for k, v in ONE_THREAD_ENV.items():
+            os.environ.setdefault(k, v)
     import numpy  # noqa: F401
 
     from . import api, master  # noqa: F401
@@ -571,7 +583,21 @@ class LocalExecutor:
         from concurrent.futures import ProcessPoolExecutor
 
         self.workers = workers
-        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("forkserver"),
+        ctx = mp.get_context("forkserver")
+        # workers fork from the forkserver process and inherit its environment: start it with
+        # single-threaded BLAS (if it is already running, _warm_worker sets the variables instead)
+        saved = {k: os.environ.get(k) for k in ONE_THREAD_ENV}
+        try:
+            for k, v in ONE_THREAD_ENV.items():
+                os.environ.setdefault(k, v)
+            from multiprocessing import forkserver
+
+            forkserver.ensure_running()
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                                          initializer=_warm_worker, max_tasks_per_child=recycle)
 
     def submit(self, fn, arg):
@@ -609,6 +635,11 @@ class DaskExecutor:
         self._cluster = None
         try:
             if address == "local":
+                import dask
+
+                # forkserver workers leave with os._exit, skipping an interpreter finalisation that
+                # can abort after FMUs were loaded (seen as "free(): corrupted ..." at shutdown)
+                dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
                 self._cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                              dashboard_address=None)
                 self.client = Client(self._cluster)

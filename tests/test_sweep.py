@@ -161,21 +161,39 @@ def test_local_sweep_table_figures_summary(mass_sweep):
         assert (out / "runs" / t.key / t.controller / "metrics.json").is_file()
 
 
-def test_sweep_rows_equal_single_runs_of_shipped_scenarios(mass_sweep):
-    from cosim.api import run_scenario
-    from cosim.scenario import load_scenario
+def _in_child(code: str) -> str:
+    """Run ``code`` in a fresh interpreter that leaves with os._exit (no FMU is ever loaded into the
+    pytest process, whose interpreter shutdown after freeing an FMU is not reliable); -> stdout."""
+    import subprocess
+    import sys
 
+    script = "import os, sys, json\n" + code + "\nsys.stdout.flush()\nos._exit(0)\n"
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return r.stdout
+
+
+def test_sweep_rows_equal_single_runs_of_shipped_scenarios(mass_sweep):
     _, d, _, res = mass_sweep
     df = res.dataframe()
+    out = _in_child(f"""
+from cosim.api import run_scenario
+from cosim.scenario import load_scenario
+res = {{}}
+for scen in ("nominal.yaml", "robustness_mass.yaml"):
+    sc = load_scenario("scenarios/" + scen, {SHORT!r} + ["record.plots=false", "record.mat=false"])
+    res[scen] = {{r.name: r.metrics for r in run_scenario(sc, out={str(d / "single")!r}, progress=False)}}
+print(json.dumps(res))
+""")
+    single = json.loads(out.strip().splitlines()[-1])
     for scen, M in (("nominal.yaml", 0.8), ("robustness_mass.yaml", 1.8)):
-        sc = load_scenario(ROOT / "scenarios" / scen, SHORT + ["record.plots=false", "record.mat=false"])
-        for r in run_scenario(sc, out=d / "single", progress=False):
-            row = df[(df["plant.parameters.M"] == M) & (df["controller"] == r.name)].iloc[0]
+        for name, metrics in single[scen].items():
+            row = df[(df["plant.parameters.M"] == M) & (df["controller"] == name)].iloc[0]
             for m in METRIC_NAMES:
                 if m in WALL_TIME_COLUMNS:
                     continue
-                assert _same(float(row[m]), float(r.metrics[m]) if r.metrics[m] is not None else math.nan), \
-                    (scen, r.name, m, row[m], r.metrics[m])
+                want = math.nan if metrics[m] is None else float(metrics[m])
+                assert _same(float(row[m]), want), (scen, name, m, row[m], want)
 
 
 def test_resume_skips_completed_runs(mass_sweep):
@@ -265,17 +283,20 @@ def test_execute_task_records_errors_without_raising(tmp_path):
 
 
 def test_worker_restarts_a_dead_controller_server(tmp_path):
-    from cosim import sweep as sweep_mod
-
-    sw = load_sweep(_sweep(tmp_path, "controllers: [CF]\nparameters:\n  plant.parameters.M: {values: [0.8, 1.0]}\n"),
-                    ["time.stop=0.05"])
-    runs = str(tmp_path / "runs")
-    first = execute_task({**sw.tasks[0].__dict__, "runs_dir": runs})
-    server = sweep_mod._controller_server()
-    pid = server.proc.pid
-    server.proc.kill()
-    server.proc.wait()
-    second = execute_task({**sw.tasks[1].__dict__, "runs_dir": runs})
-    assert first["status"] == second["status"] == "ok", second
-    assert server.proc.pid != pid
-    server.stop()
+    p = _sweep(tmp_path, "controllers: [CF]\nparameters:\n  plant.parameters.M: {values: [0.8, 1.0]}\n")
+    out = _in_child(f"""
+from cosim import sweep as S
+sw = S.load_sweep({str(p)!r}, ["time.stop=0.05"])
+runs = {str(tmp_path / "runs")!r}
+first = S.execute_task({{**sw.tasks[0].__dict__, "runs_dir": runs}})
+server = S._controller_server()
+pid = server.proc.pid
+server.proc.kill()
+server.proc.wait()
+second = S.execute_task({{**sw.tasks[1].__dict__, "runs_dir": runs}})
+print(json.dumps([first["status"], second["status"], second["error"], server.proc.pid != pid]))
+server.stop()
+""")
+    first, second, error, restarted = json.loads(out.strip().splitlines()[-1])
+    assert first == second == "ok", error
+    assert restarted
