@@ -14,18 +14,17 @@ Exit codes (cosim.cli): 0 no problems (warnings may be printed), 1 problems foun
 
 from __future__ import annotations
 
-import os
 import zipfile
 from pathlib import Path
 
 from .errors import CosimError
 
-# the binaries folder of each FMI version for this machine
 def _platform_dirs() -> dict[str, str]:
-    from .fmu import _platform_dir
-
+    """The binaries folder of each FMI version for this machine."""
     import platform
     import sys
+
+    from .fmu import _platform_dir
 
     fmi2 = _platform_dir()
     machine = platform.machine().lower()
@@ -76,7 +75,7 @@ class Report:
 
 def check_fmu(fmu: str | Path, scenario: str | Path | None = None) -> Report:
     """Run every check; return the :class:`Report` (``problems`` empty when all is well)."""
-    from .fmu import _tool_is_here, capabilities, check_archive, read_description
+    from .fmu import _shared_suffix, _tool_is_here, capabilities, check_archive, read_description
 
     path = Path(fmu)
     if not path.is_file():
@@ -131,8 +130,7 @@ def check_fmu(fmu: str | Path, scenario: str | Path | None = None) -> Report:
     plat = _platform_dirs()[major]
     present = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2
                       and n.split("/")[1]})
-    suffix = {"linux": ".so", "darwin": ".dylib"}.get(next((k for k in ("linux", "darwin")
-                                                          if os.sys.platform.startswith(k)), ""), ".dll")
+    suffix = _shared_suffix()
     kinds = [(k, i) for k, i in (("CoSimulation", md.coSimulation), ("ModelExchange", md.modelExchange)) if i]
     missing = []
     for kind, iface in kinds:
