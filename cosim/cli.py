@@ -257,5 +257,22 @@ _COMMANDS = {"run": cmd_run, "validate": cmd_validate, "design": cmd_design, "in
              "build-plant": cmd_build_plant, "schema": cmd_schema, "compare": cmd_compare,
              "sweep": cmd_sweep, "check": cmd_check}
 
+def entry() -> None:
+    """The console script: main(), then an immediate process exit once output is flushed.
+
+    Everything a command writes is closed and flushed before main() returns. Exiting with
+    os._exit skips the C libraries' exit-time destructors, where a heap corrupted by pythonfmu
+    0.7.0's wrapper (once a numba-compiled plant has run inside it) can abort an otherwise
+    successful run with "corrupted double-linked list" (docs/plant.md, known problems)."""
+    import os
+
+    rc = main()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    finally:
+        os._exit(rc)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

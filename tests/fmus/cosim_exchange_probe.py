@@ -2,11 +2,12 @@
 
 y integrates u_P exactly over each step (u_P is constant on a step under zero-order hold):
 y(t + h) = y(t) + h * u_P. ``u_seen`` outputs the u_P that the last doStep used. Parameters make it
-misbehave on purpose at a given time: ``fail_at`` (doStep raises, FMI error), ``nan_at`` (y becomes
+misbehave on purpose at a given time: ``fail_at`` (doStep fails with an FMI error), ``nan_at`` (y becomes
 NaN), ``negp_at`` (p_P goes below zero).
 """
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Status
 
 
 class CosimExchangeProbe(Fmi2Slave):
@@ -39,8 +40,10 @@ class CosimExchangeProbe(Fmi2Slave):
     def do_step(self, current_time, step_size):
         t_next = current_time + step_size
         if t_next > self.fail_at + 1e-12:
-            self.log(f"probe: failing on purpose at t={current_time}")
-            raise RuntimeError("probe failure on purpose")
+            # fail by returning False: a Python exception would trip pythonfmu 0.7.0's double
+            # decref of the instance, which crashes the host's garbage collector later
+            self.log(f"probe: failing on purpose at t={current_time}", status=Fmi2Status.error)
+            return False
         self.u_seen = self.u_P
         self.y = self.y + step_size * self.u_P
         self.v = self.u_P
