@@ -46,7 +46,7 @@ def paper_claims(rows: list[dict], known: dict[str, str] | None = None) -> list[
          "evidence": f"{cf_os[0]:.2f} % -> {cf_os[1]:.2f} %", "passed": bool(cf_os[1] > cf_os[0])},
         {"id": "ism_steady_state_error_less_sensitive_to_mass",
          "claim": "ISM's steady-state error changes less with the mass than CF's",
-         "evidence": f"|Δ| ISM {d_ism * 1e3:.3f} mm vs CF {d_cf * 1e3:.3f} mm", "passed": bool(d_ism < d_cf)},
+         "evidence": f"change ISM {d_ism * 1e3:.3f} mm vs CF {d_cf * 1e3:.3f} mm", "passed": bool(d_ism < d_cf)},
     ]
     for c in claims:
         c["known_deviation"] = known.get(c["id"])
@@ -163,9 +163,9 @@ def _figures(scenarios, rows, out: Path) -> list[Path]:
 def _report(rows, claims, figures, out: Path, passed: bool, faults, n_known: int = 0) -> str:
     L = [f"# ISM vs classical feedback: comparison report — {'PASS' if passed else 'FAIL'}", ""]
     if n_known:
-        L += [f"> **{n_known} of the paper's claims do not hold on our plant** and are listed as known "
-              "deviations, with the evidence, in docs/reproduction.md. They are reported as failing below "
-              "and do not fail the gate; any other failure does.", ""]
+        L += [f"> **{n_known} checks of the paper's claims fail on our plant.** The scenarios list them as "
+              "known deviations, with the evidence in docs/reproduction.md: they are reported as failing "
+              "below and do not fail the gate; any other failure does.", ""]
     L += ["Our co-simulation (plant FMU + controllers in their own processes) beside the paper's "
           "published results (Girin et al., CDC 2006, Fig. 3 and Fig. 6).", ""]
     L += ["| scenario | controller | convergence [s] (paper) | overshoot [%] (paper) | "

@@ -33,3 +33,10 @@ controllers:
       pressure_min_Pa: {min: 1.05e5}
       pressure_max_Pa: {max: 6.95e5}
 record: {every: 1, mat: true, plots: true}
+# Paper claims that do not hold on our plant, with the evidence in docs/reproduction.md. They are
+# still evaluated and shown as failing in the report; any other failure fails `cosim compare`.
+known_deviations:
+  ISM.convergence_time_s: "docs/reproduction.md#ism-at-1-ms - a 1 ms sampled sign(sigma) with alpha = 1e5 chatters by about 1 mm"
+  ISM.overshoot_percent: "docs/reproduction.md#ism-at-1-ms - same chattering, about 7 % of s(0)"
+  ISM.max_abs_u_V: "docs/reproduction.md#valve-capacity - the ISM asks for about 22 V during the 75 ms moves"
+  ism_steady_state_error_less_sensitive_to_mass: "docs/reproduction.md#robustness - the ISM chattering grows with the mass; CF's error hardly changes"
