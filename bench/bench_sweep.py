@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -44,13 +45,39 @@ def loop_time(run_dir: Path) -> float:
     return m["steps"] * sum(m["step_breakdown_us"].values()) * 1e-6
 
 
-def throughput(path: Path, stop: float, workers: int, out: Path, scheduler=None, spin_us=None):
+def _warm(tasks):
+    """Run a short run of every controller, then wait, so that each worker gets one warm-up call."""
+    from cosim.sweep import execute_task
+
+    for t in tasks:
+        execute_task(t)
+    time.sleep(1.0)
+    return os.getpid()
+
+
+def warm_executor(path: Path, workers: int, out: Path, scheduler, spin_us):
+    """An executor whose workers have loaded the plant's compiled code, the flow fit and their
+    controller server: what a long sweep sees after its first runs."""
+    from cosim.sweep import link_spin_us, load_sweep, make_executor
+
+    ex = make_executor(workers, scheduler)
+    sw = load_sweep(path, ["time.stop=0.05"])
+    spin = link_spin_us(ex.workers, ex.kind) if spin_us is None else spin_us
+    tasks = [{**t.__dict__, "runs_dir": str(out / "warm"), "spin_us": spin} for t in sw.tasks[:2]]
+    pids = {f.result() for f in [ex.submit(_warm, tasks) for _ in range(workers)]}
+    if len(pids) != workers:
+        print(f"  (warm-up reached {len(pids)} of {workers} workers)")
+    return ex
+
+
+def throughput(path: Path, stop: float, workers: int, out: Path, scheduler=None, spin_us=None, warm=False):
     from cosim.sweep import load_sweep, run_sweep
 
     sw = load_sweep(path, [f"time.stop={stop}"])
+    ex = warm_executor(path, workers, out, scheduler, spin_us) if warm else None
     t0 = time.perf_counter()
     res = run_sweep(sw, out=out, workers=workers, scheduler=scheduler, progress=False, resume=False,
-                    report=False, spin_us=spin_us)
+                    report=False, spin_us=spin_us, executor=ex)
     wall = time.perf_counter() - t0
     rows = []
     for t in sw.tasks:
@@ -137,34 +164,39 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench-sweep-") as tmp:
         d = Path(tmp)
         path = sweep_file(d, args.points)
-        configs = [("local", 1, None), ("local", 2, None)] + ([("dask", 2, "local")] if args.dask else [])
+        # interleaved, so that a change of the machine's load hits every configuration alike
+        configs = [("local", 1, None, args.spin_us), ("local", 2, None, args.spin_us)]
+        if args.spin_us is None:  # 1 worker with the link settings of 2 workers (blocking, no spin)
+            configs.insert(1, ("local-block", 1, None, 0.0))
+        if args.dask:
+            configs.append(("dask", 2, "local", args.spin_us))
         walls: dict = {}
         all_rows = []
         for rep in range(args.repeat):
-            for kind, w, sched in configs:
-                wall, n, failed, rows = throughput(path, args.stop, w, d / f"{kind}{w}-{rep}", sched,
-                                                   args.spin_us)
-                walls.setdefault((kind, w), []).append(wall)
-                all_rows += rows
-                print(f"{kind:5s} {w} worker(s): {n} runs of {args.stop:g} s in {wall:6.2f} s = "
-                      f"{n / wall:5.2f} runs/s ({failed} failed)", flush=True)
-        if args.spin_us is None:  # 1 worker with the link settings of 2 workers (blocking, no spin)
-            for rep in range(args.repeat):
-                wall, n, failed, _ = throughput(path, args.stop, 1, d / f"local1-block-{rep}", None, 0.0)
-                walls.setdefault(("local-block", 1), []).append(wall)
-                print(f"local 1 worker(s), link blocking: {n} runs in {wall:6.2f} s = {n / wall:5.2f} runs/s",
-                      flush=True)
-        t1 = min(walls[("local", 1)])
-        t2 = min(walls[("local", 2)])
-        print(f"parallel efficiency on 2 workers (best of {args.repeat}): T1 / (2 T2) = "
+            for kind, w, sched, spin in configs:
+                for warm in (False, True):
+                    wall, n, failed, rows = throughput(path, args.stop, w, d / f"{kind}{w}-{rep}-{warm}", sched,
+                                                       spin, warm)
+                    walls.setdefault((kind, w, warm), []).append(wall)
+                    all_rows += rows
+                    print(f"{kind:11s} {w} worker(s), {'warm' if warm else 'cold'}: {n} runs of {args.stop:g} s "
+                          f"in {wall:6.2f} s = {n / wall:5.2f} runs/s ({failed} failed)", flush=True)
+        print("\ncold: the sweep's wall time including worker start and warm-up (numba code, flow fit, "
+              "controller server);\nwarm: the same runs on workers that are already warm (a long sweep)")
+        med = {(k[0], k[1]): statistics.median(v) for k, v in walls.items() if k[2]}
+        cold = {(k[0], k[1]): statistics.median(v) for k, v in walls.items() if not k[2]}
+        print(f"cold: T1 = {cold[('local', 1)]:.2f} s, T2 = {cold[('local', 2)]:.2f} s, efficiency "
+              f"{100 * cold[('local', 1)] / (2 * cold[('local', 2)]):.0f} %")
+        t1, t2 = med[("local", 1)], med[("local", 2)]
+        print(f"warm: parallel efficiency on 2 workers (medians of {args.repeat}): T1 / (2 T2) = "
               f"{t1:.2f} / (2 x {t2:.2f}) = {100 * t1 / (2 * t2):.0f} %")
-        if ("local-block", 1) in walls:
-            tb = min(walls[("local-block", 1)])
+        if ("local-block", 1) in med:
+            tb = med[("local-block", 1)]
             print(f"  at equal link settings (1 worker also blocking): {tb:.2f} / (2 x {t2:.2f}) = "
                   f"{100 * tb / (2 * t2):.0f} %")
-        if args.dask:
-            td = min(walls[("dask", 2)])
-            print(f"dask LocalCluster, 2 workers: {td:.2f} s ({100 * t1 / (2 * td):.0f} % efficiency)")
+        if ("dask", 2) in med:
+            td = med[("dask", 2)]
+            print(f"  dask LocalCluster, 2 workers: {td:.2f} s: {100 * t1 / (2 * td):.0f} % of T1")
         print("\nper-run time in the workers (median over runs; the first run of each worker also loads "
               "numba's compiled plant code):")
         for ctrl in sorted({r[0] for r in all_rows}):

@@ -650,7 +650,9 @@ class DaskExecutor:
         self.workers = len(self.client.scheduler_info().get("workers", {})) or workers
 
     def submit(self, fn, arg):
-        return self.client.submit(fn, arg, key=f"cosim-run-{arg['key']}-{arg['index']}", pure=False)
+        if isinstance(arg, dict) and "key" in arg:
+            return self.client.submit(fn, arg, key=f"cosim-run-{arg['key']}-{arg.get('index', 0)}", pure=False)
+        return self.client.submit(fn, arg, pure=False)
 
     def as_completed(self, futures):
         from dask.distributed import as_completed
