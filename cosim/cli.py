@@ -107,8 +107,10 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--no-resume", action="store_true", help="run every run again, even those complete")
     w.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    s = sub.add_parser("schema", help="print the JSON Schema of scenario files")
+    s = sub.add_parser("schema", help="print the JSON Schema of scenario files (or its field reference)")
     s.add_argument("--out", metavar="PATH", help="write to PATH instead of printing")
+    s.add_argument("--markdown", action="store_true", help="the field-by-field reference as Markdown "
+                                                           "(docs/scenario-reference.md)")
     return p
 
 
@@ -223,9 +225,13 @@ def cmd_build_plant(args) -> int:
 
 
 def cmd_schema(args) -> int:
-    from .scenario import json_schema
+    from .scenario import json_schema, reference_markdown
 
-    text = json.dumps(json_schema(), indent=2) + "\n"
+    if args.markdown:
+        text = ("# Scenario file reference\n\nGenerated from the schema by `cosim schema --markdown`; "
+                "see docs/scenarios.md for a guided tour.\n\n" + reference_markdown() + "\n")
+    else:
+        text = json.dumps(json_schema(), indent=2) + "\n"
     if args.out:
         Path(args.out).write_text(text)
     else:

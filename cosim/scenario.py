@@ -402,22 +402,25 @@ class Scenario(_Strict):
     """One experiment."""
 
     name: str = Field(..., pattern=r"^[A-Za-z0-9_.-]+$", description="used as the results folder name")
-    description: str = ""
+    description: str = Field("", description="free text, shown in reports")
     paper_case: Literal["nominal", "robustness_mass"] | None = Field(
         None, description="the paper's case this scenario reproduces; its published figures are set "
                           "beside ours in the comparison report")
-    plant: PlantSpec = Field(default_factory=PlantSpec)
-    time: TimeSpec = Field(default_factory=TimeSpec)
+    plant: PlantSpec = Field(default_factory=PlantSpec, description="the plant FMU and its parameters")
+    time: TimeSpec = Field(default_factory=TimeSpec, description="start, stop and communication step")
     reference: Union[str, dict[str, Any]] = Field(
         "paper", description="trajectory spec (see docs/controller.md) or the preset name 'paper'")
-    design_model: DesignModel = Field(default_factory=DesignModel)
-    controllers: list[ControllerSpec] = Field(default_factory=list)
-    open_loop: OpenLoopSpec | None = None
+    design_model: DesignModel = Field(default_factory=DesignModel,
+                                      description="the simplified model the built-in controllers are designed on")
+    controllers: list[ControllerSpec] = Field(default_factory=list,
+                                              description="the controllers to evaluate, each in its own run")
+    open_loop: OpenLoopSpec | None = Field(None, description="drive the plant's inputs from signals instead")
     controller_delay_steps: int = Field(0, ge=0, le=1000,
                                         description="extra samples between measurement and applied input")
-    seed: int = Field(0, ge=0)
-    metrics: MetricSettings = Field(default_factory=MetricSettings)
-    record: RecordSpec = Field(default_factory=RecordSpec)
+    seed: int = Field(0, ge=0, description="random seed of the run (recorded in the manifest)")
+    metrics: MetricSettings = Field(default_factory=MetricSettings,
+                                    description="convergence band and steady-state windows (docs/metrics.md)")
+    record: RecordSpec = Field(default_factory=RecordSpec, description="what to record and write")
     known_deviations: dict[str, str] = Field(
         default_factory=dict,
         description="acceptance criteria ('<controller>.<metric>') or paper claims (claim id) that are "
@@ -641,7 +644,9 @@ def reference_markdown() -> str:
     lines: list[str] = []
     seen: set[str] = set()
 
-    def type_of(p: dict) -> str:
+    def type_of(p) -> str:
+        if not isinstance(p, dict):
+            return "any"
         if "$ref" in p:
             return p["$ref"].split("/")[-1]
         if "anyOf" in p:
@@ -649,13 +654,13 @@ def reference_markdown() -> str:
         if "oneOf" in p:
             return " or ".join(type_of(x) for x in p["oneOf"])
         if "enum" in p:
-            return " \\| ".join(f"`{v}`" for v in p["enum"])
+            return " | ".join(f"`{v}`" for v in p["enum"])
         if "const" in p:
             return f"`{p['const']}`"
         t = p.get("type", "any")
         if t == "array":
             return f"list of {type_of(p.get('items', {}))}"
-        if t == "object" and "additionalProperties" in p:
+        if t == "object" and isinstance(p.get("additionalProperties"), dict):
             return f"mapping of {type_of(p['additionalProperties'])}"
         return str(t)
 

@@ -115,3 +115,10 @@ def test_published_json_schema_is_current():
 
     published = json.loads((ROOT / "docs" / "scenario.schema.json").read_text())
     assert published == json.loads(json.dumps(json_schema()))
+
+
+def test_published_field_reference_is_current():
+    from cosim.scenario import reference_markdown
+
+    text = (ROOT / "docs" / "scenario-reference.md").read_text()
+    assert reference_markdown() in text
