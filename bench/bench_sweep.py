@@ -149,6 +149,44 @@ def components(stop: float) -> dict:
     return out
 
 
+CORES_BUSY = r"""
+import os, sys, time, resource, tempfile
+for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(k, "1")
+import psutil
+from cosim import sweep as S
+spin, stop, path = float(sys.argv[1]), sys.argv[2], sys.argv[3]
+sw = S.load_sweep(path, ["time.stop=" + stop])
+d = tempfile.mkdtemp()
+tasks = [{**t.__dict__, "runs_dir": d, "spin_us": spin} for t in sw.tasks]
+for t in tasks[:2]:
+    S.execute_task(t)  # warm
+srv = psutil.Process(S._controller_server(spin).proc.pid)
+c0 = sum(resource.getrusage(resource.RUSAGE_SELF)[:2]); s0 = sum(srv.cpu_times()[:2]); w0 = time.perf_counter()
+for t in tasks[2:]:
+    S.execute_task(t)
+w = time.perf_counter() - w0
+c = sum(resource.getrusage(resource.RUSAGE_SELF)[:2]) - c0
+s = sum(srv.cpu_times()[:2]) - s0
+n = len(tasks) - 2
+print(f"  link spin {spin:5.0f} us: {w / n:.3f} s per run; CPU {c / n:.3f} s master + {s / n:.3f} s controller "
+      f"= {(c + s) / w:.2f} cores busy")
+sys.stdout.flush()
+os._exit(0)
+"""
+
+
+def cores_busy(path: Path, stop: float) -> None:
+    """CPU demand of one run (master + controller process), warm, in a child process."""
+    import subprocess
+
+    print("\ncores kept busy by one run (1 warm worker, in a child process):")
+    for spin in (0.0, 200.0):
+        r = subprocess.run([sys.executable, "-c", CORES_BUSY, str(spin), str(stop), str(path)],
+                           capture_output=True, text=True, cwd=ROOT)
+        print(r.stdout.rstrip() or f"  (failed: {r.stderr.strip().splitlines()[-1:]})", flush=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--points", type=int, default=4, help="masses (runs = 2 x points)")
@@ -207,6 +245,7 @@ def main(argv=None) -> int:
             print(f"  {ctrl:4s} task {task:6.3f} s  stepping loop {loop:6.3f} s  overhead {over:6.3f} s "
                   f"= {100 * over / task:4.1f} % of the run, {100 * over / args.stop:4.1f} % of {args.stop:g} s "
                   f"simulated")
+        cores_busy(path, args.stop)
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     print("\noverhead components (warm process, median):")
     for k, v in components(args.stop).items():
