@@ -234,6 +234,8 @@ class ControllerLink:
         log_path = os.path.join(tmpdir, "stderr.log")
         pkg_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
         env = dict(os.environ)
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            env.setdefault(var, "1")  # the design's small linear algebra; threads only contend for cores
         env["PYTHONPATH"] = pkg_root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         cmd = [python or sys.executable, "-m", "controller.serve", "--listen", listen,
                "--parent-pid", str(os.getpid()), "--idle-timeout", str(idle_timeout_s),

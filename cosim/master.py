@@ -184,6 +184,9 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         write_json_atomic(out_dir / "manifest.json", sanitize(manifest))
         n_out = len(out_names)
         iy = out_names.index("y") if "y" in out_names else None
+        iyd = ctrl_names.index("y_d") if "y_d" in ctrl_names else None  # the controller's own y_d(t_k)
+        above = np.zeros(len(out_names), dtype=bool)
+        below = np.zeros(len(out_names), dtype=bool)
         history = np.zeros((delay + 1, 2))  # ring of commanded inputs for the delay
         bar = _progress(N, sc.name, run_name) if progress else None
         perf = time.perf_counter
@@ -194,14 +197,17 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
             ta = perf()
             plant.read_outputs()
             tb = perf()
-            if not (np.all(outputs > lo) and np.all(outputs < hi)):
+            np.greater(outputs, lo, out=above)  # NaN compares false: caught here too
+            np.less(outputs, hi, out=below)
+            np.logical_and(above, below, out=above)
+            if not above.all():
                 raise _range_fault(out_names, outputs, lo, hi, t)
             if closed_loop:
                 np.take(outputs, meas_idx, out=meas)
             tc = perf()
             res = ctrl.step(t, meas)
             td = perf()
-            if not np.all(np.isfinite(res)):
+            if not math.isfinite(float(np.add.reduce(res))):  # a NaN or inf anywhere makes the sum so
                 bad = ctrl_names[int(np.nonzero(~np.isfinite(res))[0][0])]
                 raise SimulationFault(f"controller {run_name}: output {bad} is {res[ctrl_names.index(bad)]} "
                                       f"at t={t:.6g} s", component=run_name, time=t)
@@ -219,7 +225,7 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
             tf = perf()
             if k % sc.record.every == 0 or k == N:
                 row = writer.next_row()
-                y_d = traj.eval(t)[0]
+                y_d = res[iyd] if iyd is not None else traj.eval(t)[0]
                 row[0] = t
                 row[1] = y_d
                 row[2] = (outputs[iy] - y_d) if iy is not None else math.nan

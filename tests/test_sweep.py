@@ -212,7 +212,7 @@ def test_resume_skips_completed_runs(mass_sweep):
 
 
 def test_dask_local_cluster_gives_identical_runs_csv(mass_sweep):
-    pytest.importorskip("dask.distributed")
+    import dask.distributed  # noqa: F401  (in the test extra)
     p, d, sw, res = mass_sweep
     dres = run_sweep(load_sweep(p, SHORT), out=d / "dask", scheduler="local", workers=2, progress=False)
     assert dres.executor == "dask" and dres.ok and dres.n_run == 4
