@@ -19,15 +19,8 @@ from cosim.binding import MappingError
 from cosim.scenario import parse_scenario
 
 HERE = Path(__file__).parent
-_spec = importlib.util.spec_from_file_location("build_c", HERE / "fmus" / "build_c.py")
-build_c = importlib.util.module_from_spec(_spec)
-sys.modules.setdefault("build_c", build_c)
-_spec.loader.exec_module(build_c)
+from _vendor import build_c, JACK  # noqa: E402
 
-JACK = {"u_P": {"name": "valveP.u"}, "u_N": {"name": "valveN.u"},
-        "y": {"name": "jack.x_piston", "unit": "mm"}, "v": {"name": "jack.v_piston"},
-        "a": {"name": "jack.a_piston"}, "p_P": {"name": "chamberP.p"}, "p_N": {"name": "chamberN.p"},
-        "T_P": {"constant": 293.15}, "T_N": {"constant": 293.15}}
 VC_INPUTS = {"meas.y": {"signal": "y"}, "meas.v": {"signal": "v"}, "meas.a": {"signal": "a"},
              "ref.y": {"signal": "y_d"}}
 KY, KV, KA = 3000.0, 2.5, 0.03
@@ -109,7 +102,7 @@ def test_schema_requires_exactly_one_kind_and_a_complete_output(fmus):
 
     d = _data(fmus)
     d["controllers"][0]["cf"] = {}
-    with pytest.raises(ScenarioError, match="exactly one of 'ism' or 'cf' \(built-in\) or 'fmu'"):
+    with pytest.raises(ScenarioError, match=r"exactly one of 'ism' or 'cf' \(built-in\) or 'fmu'"):
         parse_scenario(d, "test")
     d = _data(fmus, outputs={"u_P": {"name": "cmd.u"}})
     with pytest.raises(ScenarioError, match="either 'u' or both 'u_P' and 'u_N'"):

@@ -24,15 +24,8 @@ from cosim.recording import read_timeseries
 from cosim.scenario import parse_scenario
 
 HERE = Path(__file__).parent
-_spec = importlib.util.spec_from_file_location("build_c", HERE / "fmus" / "build_c.py")
-build_c = importlib.util.module_from_spec(_spec)
-sys.modules.setdefault("build_c", build_c)
-_spec.loader.exec_module(build_c)
+from _vendor import build_c, JACK  # noqa: E402
 
-JACK = {"u_P": {"name": "valveP.u"}, "u_N": {"name": "valveN.u"},
-        "y": {"name": "jack.x_piston", "unit": "mm"}, "v": {"name": "jack.v_piston"},
-        "a": {"name": "jack.a_piston"}, "p_P": {"name": "chamberP.p"}, "p_N": {"name": "chamberN.p"},
-        "T_P": {"constant": 293.15}, "T_N": {"constant": 293.15}}
 
 
 @pytest.fixture(scope="module")

@@ -16,10 +16,7 @@ from cosim.api import run_scenario
 from cosim.scenario import parse_scenario
 
 HERE = Path(__file__).parent
-_spec = importlib.util.spec_from_file_location("build_c", HERE / "fmus" / "build_c.py")
-build_c = importlib.util.module_from_spec(_spec)
-sys.modules.setdefault("build_c", build_c)
-_spec.loader.exec_module(build_c)
+from _vendor import build_c  # noqa: E402
 
 S, K_R = 2.916e-3, 75000.0
 JACK = {"u_P": {"name": "valveP.u"}, "u_N": {"name": "valveN.u"},
