@@ -116,7 +116,8 @@ def n_substeps_for(x, h, prm):
 
     At least n_substeps per millisecond of h; more when the estimated fastest rate lam [1/s] of
     the linearised plant asks for it (h/n*lam <= 1.6, inside RK4's stability interval of 2.78). lam sums the LuGre
-    bristle rate sigma0*|v|/F_c, the bristle oscillation and damping, the laminar valve flow
+    bristle rate sigma0*|v|/F_c (at the largest |v| the net force allows within the step), the
+    bristle oscillation and damping, the laminar valve flow
     against the chamber capacity, and the end-stop contact when near a stop.
     """
     n_min = int(math.ceil(prm[P.I_n_substeps] * h / 1e-3 - 1e-9))  # n_substeps per millisecond
@@ -124,7 +125,11 @@ def n_substeps_for(x, h, prm):
     sigma0 = prm[P.I_sigma0]
     v = abs(x[IX_V])
     F_low = prm[P.I_F_coulomb] if prm[P.I_F_coulomb] > 0.0 else prm[P.I_F_static]
-    lam = sigma0 * v / F_low + math.sqrt(sigma0 / M) + prm[P.I_sigma1] / M
+    # the bristle rate sigma0*|v|/F_c at the fastest |v| reachable within the step: the net force
+    # without friction (pneumatic - springs - viscous) can only accelerate the carriage that much
+    F_net = prm[P.I_S] * (x[IX_PP] - x[IX_PN]) - prm[P.I_K_spring] * x[IX_Y] - prm[P.I_b_v] * x[IX_V]
+    v_reach = v + abs(F_net) / M * h
+    lam = sigma0 * v_reach / F_low + math.sqrt(sigma0 / M) + prm[P.I_sigma1] / M
     # chamber filling through the laminar end of the table: gamma*r*T/V * dqm/dp
     S = prm[P.I_S]
     V_P, V_N = volumes(x[IX_Y], S, prm[P.I_stroke], prm[P.I_V_dead])

@@ -316,3 +316,22 @@ def test_initial_state_is_at_rest_at_null_leakage_equilibrium():
     assert pl.x[IX_Y] == 0.004 and pl.x[IX_V] == 0.0
     pl2 = Plant({"p_P0": 2e5})
     assert pl2.x[IX_PP] == 2e5 and pl2.x[IX_PN] == p_eq
+
+
+@pytest.mark.parametrize("F_static, F_coulomb", [(2.0, 1.5), (0.1, 0.05)])
+def test_low_dry_friction_stays_stable(F_static, F_coulomb):
+    """Far below the default friction the bristle rate grows within a step; the sub-step count
+    must foresee it. Driven by full-scale voltage reversals, the carriage must stay finite, inside
+    the stroke, and move both ways."""
+    from plant_fmu.integrator import Plant
+
+    p = Plant({"F_static": F_static, "F_coulomb": F_coulomb})
+    ys = []
+    for k in range(300):
+        u = 10.0 if (k // 50) % 2 == 0 else -10.0
+        p.step(u, -u, 1e-3)
+        ys.append(p.output("y"))
+    ys = np.array(ys)
+    assert np.all(np.isfinite(ys)) and np.all(np.isfinite(p.out))
+    assert np.abs(ys).max() <= 0.025 + 1e-4
+    assert ys.max() > 0.005 and ys.min() < -0.005
