@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-import shutil
 import subprocess
 import sys
 import tempfile

@@ -75,7 +75,7 @@ def main() -> int:
     times, out = end_to_end(args.scenario, args.repeat)
     print(f"cosim run {args.scenario} (all controllers, figures included):")
     print("  wall time per command: " + ", ".join(f"{t:.2f} s" for t in times)
-          + f"  (first run first; target: <= 3 s warm)")
+          + "  (first run first; target: <= 3 s warm)")
     from cosim.scenario import load_scenario
 
     sc = load_scenario(ROOT / args.scenario)

@@ -20,7 +20,6 @@ tiny executor interface with two implementations, local worker processes
 
 from __future__ import annotations
 
-import copy
 import csv
 import hashlib
 import itertools
@@ -30,7 +29,7 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Union
+from typing import Any, Literal
 
 from pydantic import Field, ValidationError, field_validator, model_validator
 

@@ -12,7 +12,6 @@ from ctypes import byref
 import numpy as np
 import pytest
 
-import fmpy  # noqa: E402
 from fmpy import calloc, extract, free, read_model_description, simulate_fmu  # noqa: E402
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,  # noqa: E402
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)

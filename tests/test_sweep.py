@@ -10,7 +10,7 @@ import pytest
 
 from cosim.errors import ScenarioError
 from cosim.scenario import METRIC_NAMES
-from cosim.sweep import (WALL_TIME_COLUMNS, comparable, execute_task, load_sweep, points, read_runs,
+from cosim.sweep import (WALL_TIME_COLUMNS, comparable, execute_task, load_sweep, read_runs,
                          run_seed, run_sweep)
 
 ROOT = Path(__file__).resolve().parents[1]

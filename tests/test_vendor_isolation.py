@@ -5,11 +5,9 @@ whose members would escape the extraction folder are refused before anything is 
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import stat
-import sys
 import time
 import zipfile
 from pathlib import Path

@@ -3,10 +3,8 @@ derivations, and what the master honours of the FMU's declarations."""
 
 from __future__ import annotations
 
-import importlib.util
 import re
 import shutil
-import sys
 import warnings
 import zipfile
 from pathlib import Path
