@@ -74,6 +74,38 @@ def _resolve_unit(slave, var, mapped_unit: str | None, where: str, problems: lis
     return declared
 
 
+def parameter_value(slave, var, raw, where: str, problems: list, map_unit: str | None = None,
+                    si_unit: str | None = None, hint: str = "") -> float | None:
+    """The start value to set on the FMU parameter ``var``, in the FMU's unit (None on a problem).
+
+    ``raw`` is a bare number, taken as it is, or in SI when ``si_unit`` says which (a canonical
+    parameter), or ``{value, unit}``, converted with the unit the FMU declares (or ``map_unit``)."""
+    if var.causality not in ("parameter", "input") or var.type not in ("Real", "Float64"):
+        problems.append(f"{where}: '{var.name}' is not a real parameter (causality {var.causality}, "
+                        f"type {var.type})")
+        return None
+    bare = isinstance(raw, (int, float))
+    if bare and si_unit is None and map_unit is None:
+        return float(raw)
+    unit = _resolve_unit(slave, var, map_unit, where, problems)
+    if bare:
+        if si_unit is None or unit is None:
+            return float(raw)
+        src, value = si_unit, float(raw)
+    elif unit is None:
+        problems.append(f"{where}: the FMU declares no unit for '{var.name}', so {raw.value} {raw.unit} "
+                        f"cannot be converted" + (f"; {hint}" if hint else ""))
+        return None
+    else:
+        src, value = raw.unit, raw.value
+    try:
+        g, b = conversion(parse_unit(src), unit, where)
+    except CosimError as e:
+        problems.append(str(e))
+        return None
+    return g * value + b
+
+
 @dataclass
 class _Derived:
     name: str
@@ -215,37 +247,17 @@ class PlantBinding:
         for name, raw in sc.plant.parameters.items():
             target = pmap[name].name if name in pmap else name
             var = slave.vars.get(target)
-            where = f"plant.parameters.{name}"
             if var is None:
                 problems.append(f"plant.parameters: '{target}' is not a variable of the FMU" + (
                     "" if target == name else f" (parameter_map.{name})"))
                 continue
-            if var.causality not in ("parameter", "input") or var.type not in ("Real", "Float64"):
-                problems.append(f"{where}: '{target}' is not a real parameter (causality {var.causality}, "
-                                f"type {var.type})")
-                continue
-            unit = _resolve_unit(slave, var, pmap[name].unit if name in pmap else None, where, problems)
-            if isinstance(raw, (int, float)):
-                if name in pmap and name in CANONICAL_PARAMETER_UNITS and unit is not None:
-                    try:  # a canonical parameter is given in SI
-                        g, b = conversion(parse_unit(CANONICAL_PARAMETER_UNITS[name]), unit, where)
-                    except CosimError as e:
-                        problems.append(str(e))
-                        continue
-                    values[target] = g * raw + b
-                else:
-                    values[target] = float(raw)
-                continue
-            if unit is None:
-                problems.append(f"{where}: the FMU declares no unit for {target}, so {raw.value} "
-                                f"{raw.unit} cannot be converted; give the unit in parameter_map")
-                continue
-            try:
-                g, b = conversion(parse_unit(raw.unit), unit, where)
-            except CosimError as e:
-                problems.append(str(e))
-                continue
-            values[target] = g * raw.value + b
+            mapped = name in pmap
+            value = parameter_value(slave, var, raw, f"plant.parameters.{name}", problems,
+                                    map_unit=pmap[name].unit if mapped else None,
+                                    si_unit=CANONICAL_PARAMETER_UNITS.get(name) if mapped else None,
+                                    hint="give the unit in parameter_map")
+            if value is not None:
+                values[target] = value
         return values
 
     # -- running ---------------------------------------------------------------------------------

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .binding import CosimWarning, MappingError, _resolve_unit
+from .binding import CosimWarning, MappingError, _resolve_unit, parameter_value
 from .errors import CosimError
 from .fmu import FMUSlave, capabilities, once_per_process, review_capabilities
 from .units import conversion, parse_unit
@@ -124,24 +124,10 @@ class FMUControllerPlan:
             if var is None:
                 problems.append(f"{where}: the FMU has no variable '{pname}'")
                 continue
-            if var.causality not in ("parameter", "input") or var.type not in ("Real", "Float64"):
-                problems.append(f"{where}: '{pname}' is not a real parameter (causality {var.causality}, "
-                                f"type {var.type})")
-                continue
-            if isinstance(raw, (int, float)):
-                self.parameters[pname] = float(raw)
-                continue
-            unit = _resolve_unit(probe, var, None, where, problems)
-            if unit is None:
-                problems.append(f"{where}: the FMU declares no unit for '{pname}', so {raw.value} {raw.unit} "
-                                f"cannot be converted; give a bare number in the FMU's unit")
-                continue
-            try:
-                g, b = conversion(parse_unit(raw.unit), unit, where)
-            except CosimError as e:
-                problems.append(str(e))
-                continue
-            self.parameters[pname] = g * raw.value + b
+            value = parameter_value(probe, var, raw, where, problems,
+                                    hint="give a bare number in the FMU's unit")
+            if value is not None:
+                self.parameters[pname] = value
         if problems:
             raise MappingError(f"{self.path.name}: controller {spec.name}: mapping problems ({len(problems)}): "
                                + "; ".join(problems), problems)
