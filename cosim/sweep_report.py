@@ -195,6 +195,12 @@ def summary_markdown(sw, result, df, rates, figs) -> str:
                          + " | ".join(cells) + " |")
         lines += ["", "Bounds: " + "; ".join(
             f"{c}: " + ", ".join(f"{m} {_bound(b)}" for m, b in cr.items()) for c, cr in sw.criteria.items() if cr)]
+        known = {k: v for k, v in (sw.base_data.get("known_deviations") or {}).items()
+                 if k.partition(".")[0] in sw.criteria}
+        if known:
+            lines += ["", "The base scenario lists these criteria as known deviations of the paper's claims on "
+                          "this plant (docs/reproduction.md); their pass rates are shown as measured:", ""]
+            lines += [f"- `{k}`: {v}" for k, v in known.items()]
     else:
         lines.append("The base scenario gives no acceptance criteria.")
     # metric statistics
