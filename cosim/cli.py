@@ -115,6 +115,12 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
+    def _one_line(message, category, filename, lineno, file=None, line=None):
+        print(f"cosim: warning: {message}", file=sys.stderr)
+
+    warnings.showwarning = _one_line  # warnings about a user's FMU or scenario, without source lines
     parser = _parser()
     args = parser.parse_args(argv)
     if args.command is None:
