@@ -59,6 +59,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
 
     c = sub.add_parser("compare", help="run scenarios and write the ISM-vs-CF comparison report",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog="examples:\n  cosim compare scenarios/nominal.yaml scenarios/robustness_mass.yaml\n"
+                              "  cosim compare scenarios/nominal.yaml --reference tests/reference\n"
+                              "  cosim compare scenarios/nominal.yaml --set controllers.ISM.ism.alpha=5e4 --out /tmp/cmp",
                        description="Run every controller of every SCENARIO, write report.md, "
                                    "comparison.json and figures; exit 1 if any acceptance criterion fails.")
     scen(c, many=True)
@@ -69,14 +73,21 @@ def _parser() -> argparse.ArgumentParser:
                                                             "DIR as the new reference")
     c.add_argument("--quiet", action="store_true", help="no progress bars")
 
-    v = sub.add_parser("validate", help="check a scenario file without running it")
+    v = sub.add_parser("validate", help="check a scenario file without running it",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog="example:\n  cosim validate scenarios/nominal.yaml --set plant.parameters.M=1.8")
     scen(v)
 
-    d = sub.add_parser("design", help="print the computed controller designs of a scenario")
+    d = sub.add_parser("design", help="print the computed controller designs of a scenario",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog="examples:\n  cosim design scenarios/nominal.yaml\n"
+                              "  cosim design scenarios/nominal.yaml --json --set controllers.CF.cf.overshoot_percent=10")
     scen(d)
     d.add_argument("--json", action="store_true", help="machine-readable output")
 
-    i = sub.add_parser("inspect", help="show an FMU's version, kinds, variables, units and capabilities")
+    i = sub.add_parser("inspect", help="show an FMU's version, kinds, variables, units and capabilities",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog="examples:\n  cosim inspect build/ElectroPneumaticPlant.fmu\n  cosim inspect vendor.fmu --json")
     i.add_argument("fmu", metavar="FMU")
     i.add_argument("--json", action="store_true", help="machine-readable output")
 
@@ -90,13 +101,19 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("fmu", metavar="FMU")
     k.add_argument("--scenario", metavar="SCENARIO", help="also check this scenario's mapping onto FMU")
 
-    b = sub.add_parser("build-plant", help="build the plant FMU (build/ElectroPneumaticPlant.fmu)")
+    b = sub.add_parser("build-plant", help="build the plant FMU (build/ElectroPneumaticPlant.fmu)",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog="examples:\n  cosim build-plant\n  cosim build-plant --out /tmp/ElectroPneumaticPlant.fmu")
     b.add_argument("--out", metavar="PATH", help="output .fmu path")
 
     w = sub.add_parser("sweep", help="run a campaign over parameters (local processes or Dask)",
                        description="Expand SWEEP.yaml into runs, run them in parallel and write "
                                    "OUT/<sweep>/{runs.csv,summary.md,passrate.csv,figures/}; runs already "
-                                   "complete are skipped. Exit 1 if any run failed.")
+                                   "complete are skipped. Exit 1 if any run failed.",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog="examples:\n  cosim sweep scenarios/sweep_mass.yaml --workers 2\n"
+                              "  cosim sweep scenarios/sweep_montecarlo.yaml --scheduler local --workers 2\n"
+                              "  cosim sweep scenarios/sweep_mass.yaml --scheduler tcp://scheduler:8786")
     w.add_argument("sweep", metavar="SWEEP", help="sweep YAML file (docs/sweeps.md)")
     w.add_argument("--workers", type=int, metavar="N", help="worker processes (default: CPU count)")
     w.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster: tcp://host:8786, or "
@@ -107,7 +124,10 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--no-resume", action="store_true", help="run every run again, even those complete")
     w.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    s = sub.add_parser("schema", help="print the JSON Schema of scenario files (or its field reference)")
+    s = sub.add_parser("schema", help="print the JSON Schema of scenario files (or its field reference)",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog="examples:\n  cosim schema --out docs/scenario.schema.json\n"
+                              "  cosim schema --markdown --out docs/scenario-reference.md")
     s.add_argument("--out", metavar="PATH", help="write to PATH instead of printing")
     s.add_argument("--markdown", action="store_true", help="the field-by-field reference as Markdown "
                                                            "(docs/scenario-reference.md)")
