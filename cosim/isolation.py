@@ -35,6 +35,7 @@ from .fmu import choose_kind, extract_fmu, read_description, variables_by_name
 
 _HDR = struct.Struct("<IB")
 _STEP = struct.Struct("<dd")
+START_TIMEOUT_S = 60.0  # the worker process start, before any FMI call
 
 
 def _send(sock, kind: bytes, payload: bytes) -> None:
@@ -90,7 +91,9 @@ class ProcessSlave:
         child.close()
         self.pid = self._proc.pid
         try:
-            self._call("open", str(self.path), label, self.kind, rtol)
+            # the worker's start (interpreter, imports, loading the FMU) is not an FMI call: it gets
+            # a start-up allowance, not the per-call timeout
+            self._call("open", str(self.path), label, self.kind, rtol, timeout_s=max(timeout_s, START_TIMEOUT_S))
         except BaseException:
             self.close()
             raise
@@ -106,27 +109,28 @@ class ProcessSlave:
         return SimulationFault(f"{self.label} ({self.path.name}): the isolated FMU process died ({how}) "
                                f"during {call} at t={self.time:.6g} s", self.label, self.time)
 
-    def _hung(self, call: str) -> SimulationFault:
+    def _hung(self, call: str, timeout_s: float) -> SimulationFault:
         self._kill()
         return SimulationFault(f"{self.label} ({self.path.name}): the isolated FMU did not answer {call} "
-                               f"within {self.timeout_s:g} s at t={self.time:.6g} s (process killed)",
+                               f"within {timeout_s:g} s at t={self.time:.6g} s (process killed)",
                                self.label, self.time)
 
-    def _exchange(self, kind: bytes, payload: bytes, call: str):
+    def _exchange(self, kind: bytes, payload: bytes, call: str, timeout_s: float | None = None):
         self.last_call = call
+        timeout_s = self.timeout_s if timeout_s is None else timeout_s
         try:
             _send(self._sock, kind, payload)
-            rkind, data = _recv(self._sock, time.monotonic() + self.timeout_s)
+            rkind, data = _recv(self._sock, time.monotonic() + timeout_s)
         except (EOFError, BrokenPipeError, ConnectionResetError):
             raise self._died(call) from None
         except TimeoutError:
-            raise self._hung(call) from None
+            raise self._hung(call, timeout_s) from None
         if rkind == b"E":
             raise SimulationFault(data.decode("utf-8", "replace"), self.label, self.time)
         return rkind, data
 
-    def _call(self, method: str, *args):
-        _, data = self._exchange(b"C", pickle.dumps((method, args)), method)
+    def _call(self, method: str, *args, timeout_s: float | None = None):
+        _, data = self._exchange(b"C", pickle.dumps((method, args)), method, timeout_s)
         return pickle.loads(data)
 
     def _kill(self) -> None:
