@@ -175,7 +175,7 @@ def check_fmu(fmu: str | Path, scenario: str | Path | None = None) -> Report:
 
 
 def _check_scenario(rep: Report, path: Path, sc, md) -> None:
-    from .binding import MappingError, PlantBinding
+    from .binding import PlantBinding
     from .fmu import review_capabilities
 
     role = None
@@ -193,16 +193,8 @@ def _check_scenario(rep: Report, path: Path, sc, md) -> None:
         from .fmu_controller import FMUControllerPlan
 
         title = f"scenario {src}: controller {role.name}"
-        try:
-            plan = FMUControllerPlan(sc, role)
-        except MappingError as e:
-            rep.section(title, False, f"{len(e.problems)} mapping problem(s)")
-            for p in e.problems:
-                rep.problem(p, _fix_for(p))
-            return
-        except CosimError as e:
-            rep.section(title, False)
-            rep.problem(str(e), "correct the controller's fmu section")
+        plan = _planned(rep, title, "correct the controller's fmu section", FMUControllerPlan, sc, role)
+        if plan is None:
             return
         rep.section(title, True, "mapping complete, units convert")
         for name, src_i, g, b in zip(plan.in_names, plan.in_src, plan.in_g, plan.in_b):
@@ -225,16 +217,9 @@ def _check_scenario(rep: Report, path: Path, sc, md) -> None:
             setattr(sc2, attr, getattr(sc, attr))
     needs = MEASUREMENTS if sc.controllers else []
     title = f"scenario {src}: plant"
-    try:
-        b = PlantBinding(sc2, path, needs, extra=sc.record.extra_outputs, plan_only=True)
-    except MappingError as e:
-        rep.section(title, False, f"{len(e.problems)} mapping problem(s)")
-        for p in e.problems:
-            rep.problem(p, _fix_for(p))
-        return
-    except CosimError as e:
-        rep.section(title, False)
-        rep.problem(str(e), "correct the scenario's plant section")
+    b = _planned(rep, title, "correct the scenario's plant section", PlantBinding, sc2, path, needs,
+                 extra=sc.record.extra_outputs, plan_only=True)
+    if b is None:
         return
     try:
         rep.section(title, True, f"mapping complete for {'closed' if needs else 'open'} loop, units convert")
@@ -255,6 +240,23 @@ def _check_scenario(rep: Report, path: Path, sc, md) -> None:
             pass  # already reported under capabilities
     finally:
         b.close()
+
+
+def _planned(rep, title: str, fix: str, make, *args, **kwargs):
+    """Build a mapping plan (a PlantBinding or FMUControllerPlan); report its problems and return
+    None when it cannot be made."""
+    from .binding import MappingError
+
+    try:
+        return make(*args, **kwargs)
+    except MappingError as e:
+        rep.section(title, False, f"{len(e.problems)} mapping problem(s)")
+        for p in e.problems:
+            rep.problem(p, _fix_for(p))
+    except CosimError as e:
+        rep.section(title, False)
+        rep.problem(str(e), fix)
+    return None
 
 
 def _fix_for(problem: str) -> str:

@@ -69,6 +69,8 @@ def design_model_fields(sc) -> dict:
 
 
 def controller_config(sc, spec) -> dict:
+    from .master import plant_y0
+
     fields = design_model_fields(sc)
     model = dict(fields)
     model["flow"] = fields["flow"].as_dict()
@@ -76,17 +78,11 @@ def controller_config(sc, spec) -> dict:
         "controller": spec.kind,
         "name": spec.name,
         "h": sc.time.step,
-        "y0": _y0(sc),
+        "y0": plant_y0(sc),
         "reference": sc.reference,
         "model": model,
         "settings": spec.settings.to_controller(),
     }
-
-
-def _y0(sc) -> float:
-    from .master import _plant_y0
-
-    return _plant_y0(sc)
 
 
 def design(sc, spec) -> dict:

@@ -100,19 +100,12 @@ def open_plant(sc, needs: list[str]):
 
 # -- the run ---------------------------------------------------------------------------------------
 
-def _reference_fn(sc):
-    from controller.trajectory import trajectory_from_spec
-
-    traj = trajectory_from_spec(sc.reference)
-    return traj
-
-
 def metric_settings(sc, traj) -> tuple[float, float, list[tuple[float, float]]]:
     """(band m, convergence window end s, steady-state windows) for a scenario."""
     m = sc.metrics
     t0 = sc.time.start
     y_d0 = traj.eval(t0)[0]
-    y0 = _plant_y0(sc)
+    y0 = plant_y0(sc)
     s0 = abs(y0 - y_d0)
     band = m.convergence_band_m if m.convergence_band_m is not None else m.convergence_band_percent / 100 * max(s0, 1e-9)
     t_end = m.convergence_window_end
@@ -123,14 +116,17 @@ def metric_settings(sc, traj) -> tuple[float, float, list[tuple[float, float]]]:
     return band, t_end, windows
 
 
-def _plant_y0(sc) -> float:
+def plant_y0(sc) -> float:
+    """The carriage's initial position y0 [m] that the scenario sets on the plant (default 0)."""
     v = sc.plant.parameters.get("y0", 0.0)
     return float(v) if isinstance(v, (int, float)) else float(parse_unit(v.unit).to_si(v.value))
 
 
 def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: bool = True) -> RunResult:
     """Run the scenario ``sc`` with one controller; write results under out_root/<scenario>/<run>."""
-    traj = _reference_fn(sc)
+    from controller.trajectory import trajectory_from_spec
+
+    traj = trajectory_from_spec(sc.reference)
     closed_loop = run_name != (sc.open_loop.name if sc.open_loop else None)
     plant = open_plant(sc, MEASUREMENTS if closed_loop else [])
     slave = plant.slave
@@ -191,6 +187,7 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         history = np.zeros((delay + 1, 2))  # ring of commanded inputs for the delay
         bar = _progress(N, sc.name, run_name) if progress else None
         perf = time.perf_counter
+        every = sc.record.every
         loop0 = perf()
         manifest["setup_time_s"] = loop0 - wall0
         for k in range(N + 1):
@@ -224,7 +221,7 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
             te = perf()
             plant.write_inputs()
             tf = perf()
-            if k % sc.record.every == 0 or k == N:
+            if k % every == 0 or k == N:
                 row = writer.next_row()
                 y_d = res[iyd] if iyd is not None else traj.eval(t)[0]
                 row[0] = t
