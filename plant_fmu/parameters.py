@@ -51,6 +51,13 @@ DEFAULTS: dict[str, tuple[float, str, str]] = {
 }
 
 NAMES: tuple[str, ...] = tuple(DEFAULTS)
+
+#: Parameters the FMU declares ``variability="tunable"``: an importer may set them between
+#: communication points (scenario events, fault injection). The FMU writes a new value straight into
+#: the packed array ``prm`` that the integrator reads, so the physics must read them from ``prm`` at
+#: every right-hand-side evaluation and nothing may be derived from them once at initialisation.
+#: Every other parameter is ``fixed``: set before initialisation only.
+TUNABLE: frozenset[str] = frozenset()
 INDEX: dict[str, int] = {name: i for i, name in enumerate(NAMES)}
 N_PARAMS = len(NAMES)
 
