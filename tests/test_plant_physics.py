@@ -83,6 +83,60 @@ def test_wall_heat_exchange_relaxes_temperature_to_wall():
     np.testing.assert_allclose(m, m[0], rtol=1e-8)
 
 
+def _closed_symmetric_plant(values: dict, T0: float | None = None, table=None) -> Plant:
+    """Both chambers in the same state at mid-stroke, so the piston feels no force and stays put:
+    each chamber is then a rigid closed volume (plus whatever its valve lets in)."""
+    pl = Plant({"y0": 0.0, **values}, table=table)
+    if T0 is not None:
+        pl.x[IX_TP] = pl.x[IX_TN] = T0
+    assert pl.x[IX_PP] == pl.x[IX_PN]
+    return pl
+
+
+def test_closed_chamber_temperature_relaxes_with_time_constant_m_cv_over_lambda_Sc():
+    """Valves shut, rigid volume (eq. 23 with dV = 0, eq. 24): m c_v dT/dt = lambda Sc (T_wall - T),
+    a first-order relaxation with tau = m c_v / (lambda Sc), m = p V / (r T) constant."""
+    lam, T0, p0 = 30.0, 353.15, 3e5
+    pl = _closed_symmetric_plant({"flow_scale": 0.0, "lambda_wall": lam, "p_P0": p0, "p_N0": p0}, T0)
+    vals = pl.values
+    V, _ = volumes(0.0, vals)
+    Sc = 2.0 * S + math.pi * (vals["D_bore"] + vals["d_rod"]) * V / S
+    m = p0 * V / (R * T0)
+    c_v = R / (GAMMA - 1.0)
+    tau = m * c_v / (lam * Sc)
+    assert 0.2 < tau < 2.0  # a relaxation this test can follow in a few seconds of steps
+    t, xs, _ = run(pl, 0.0, 0.0, 2.0 * tau, h=2e-3)
+    assert np.all(xs[:, IX_Y] == 0.0)  # rigid: the piston never moves
+    dT = xs[:, IX_TP] - vals["T_wall"]
+    assert dT[0] == pytest.approx(60.0) and dT[-1] > 0.0
+    # the time constant from the simulated decay: slope of log(dT) against t
+    slope = np.polyfit(t, np.log(dT), 1)[0]
+    assert -1.0 / slope == pytest.approx(tau, rel=0.05)
+    # and the whole curve is that exponential (mass conserved, so p follows T at constant V)
+    np.testing.assert_allclose(dT, 60.0 * np.exp(-t / tau), rtol=0.01)
+    np.testing.assert_allclose(xs[:, IX_PP] * V / (R * xs[:, IX_TP]), m, rtol=1e-9)
+
+
+def test_adiabatic_filling_of_a_rigid_chamber_tends_to_gamma_T_r():
+    """A closed, rigid chamber filled from the supply with heat exchange off: its internal energy
+    grows by the enthalpy that flows in, m c_v T = m0 c_v T0 + (m - m0) c_p T_r (eq. 23). With
+    p V = m r T this gives T(p) = p / (p0/T0 + (p - p0)/(gamma T_r)), which tends to the classic
+    gamma*T_r as p0/p -> 0. The valves get a table without exhaust passage, so no gas leaves."""
+    base = default_table()
+    table = FlowTable(base.u, base.ratio, base.qm_S, np.zeros_like(base.qm_E), base.p_ref, base.T_ref)
+    p0, T0 = 0.05e5, 293.15
+    pl = _closed_symmetric_plant({"lambda_wall": 0.0, "p_P0": p0, "p_N0": p0}, T0, table)
+    T_r = pl.values["T_supply"]
+    t, xs, outs = run(pl, 10.0, 10.0, 0.3, h=1e-3)
+    assert np.all(xs[:, IX_Y] == 0.0)
+    p, T = xs[:, IX_PP], xs[:, IX_TP]
+    assert outs[:, OUTPUT_NAMES.index("qm_P")].min() >= 0.0  # filling only
+    assert p[-1] > 0.99 * pl.values["p_supply"]
+    np.testing.assert_allclose(T, p / (p0 / T0 + (p - p0) / (GAMMA * T_r)), rtol=1e-6)
+    assert T[-1] == pytest.approx(GAMMA * T_r, rel=0.01)  # 410 K, far above T_r = 293 K
+    assert T[-1] < GAMMA * T_r
+
+
 def test_mass_balance_of_a_chamber_being_charged():
     """Gas mass p V/(r T) in chamber P = initial mass + integral of qm_P (valve P fully open)."""
     pl = Plant({"p_P0": 1.5e5, "p_N0": 1.5e5})
