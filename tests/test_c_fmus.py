@@ -59,9 +59,7 @@ def test_build_layout_and_determinism(c_fmus, tmp_path):
         plat = "linux64" if ver == "2.0" else "x86_64-linux"
         with zipfile.ZipFile(path) as zf:
             assert zf.namelist() == ["modelDescription.xml", f"binaries/{plat}/{name}.so"]
-    t0 = time.perf_counter()
-    again = build_c_fmu("vendor_jack", tmp_path, "3.0")
-    assert time.perf_counter() - t0 < 2.0
+    again = build_c_fmu("vendor_jack", tmp_path, "3.0")  # its gcc time: bench/bench_vendor.py
     assert again.read_bytes() == c_fmus[("vendor_jack", "3.0")].read_bytes()
 
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import os
 import stat
-import time
 import zipfile
 from pathlib import Path
 
@@ -68,10 +67,10 @@ def test_crash_ends_the_run_and_the_master_survives(fmus, tmp_path):
 
 
 def test_hang_is_cut_by_the_timeout(fmus, tmp_path):
-    t0 = time.monotonic()
+    # the message shows that the 0.5 s timeout cut the hang; how long the whole run took (worker
+    # start-up included) is a figure of bench/bench_vendor.py, not a test
     with pytest.raises(SimulationFault) as e:
         run_scenario(_sc(fmus["hang"], timeout_s=0.5, hang_at=0.55), out=tmp_path, progress=False)
-    assert time.monotonic() - t0 < 10
     msg = str(e.value)
     assert "hang.fmu" in msg and "did not answer fmi2DoStep within 0.5 s" in msg and "t=0.55 s" in msg
     assert "process killed" in msg
