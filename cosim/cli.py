@@ -96,10 +96,12 @@ def _parser() -> argparse.ArgumentParser:
                                    "this machine, its capabilities and, with --scenario, whether the "
                                    "scenario's mapping onto it is complete and its units convert. "
                                    "Exit 0 when no problem is found, 1 when there are problems.",
-                       epilog="example:\n  cosim check vendor.fmu --scenario my_vendor.yaml",
+                       epilog="examples:\n  cosim check vendor.fmu --scenario my_vendor.yaml\n"
+                              "  cosim check vendor.fmu --json",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     k.add_argument("fmu", metavar="FMU")
     k.add_argument("--scenario", metavar="SCENARIO", help="also check this scenario's mapping onto FMU")
+    k.add_argument("--json", action="store_true", help="machine-readable output (the same findings)")
 
     b = sub.add_parser("build-plant", help="build the plant FMU (build/ElectroPneumaticPlant.fmu)",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -238,7 +240,7 @@ def cmd_inspect(args) -> int:
 def cmd_check(args) -> int:
     from .check import main_check
 
-    return main_check(args.fmu, args.scenario)
+    return main_check(args.fmu, args.scenario, args.json)
 
 
 def cmd_build_plant(args) -> int:

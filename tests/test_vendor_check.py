@@ -132,3 +132,73 @@ def test_usage_errors_exit_2(fmus, capsys, tmp_path):
     assert main(["check", str(fmus["jack"]), "--scenario", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "FMU file not found" in err and "bad.yaml:2: plant.fmu" in err
+
+
+# An FMI 3 FMU with only the ScheduledExecution interface, shaped like the Modelica Reference FMU
+# `Clocks`: an input clock, a model partition's counter, and a binary that is never loaded.
+SCHEDULED_MD = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="3.0" modelName="Clocks" instantiationToken="{5b0c8f1e-4a0e-4c1e-9f43-2d3a1c7e0b11}"
+    generationTool="hand-written test archive">
+  <ScheduledExecution modelIdentifier="Clocks"/>
+  <ModelVariables>
+    <Float64 name="time" valueReference="0" causality="independent" variability="continuous"/>
+    <Clock name="inClock" valueReference="1" causality="input" intervalVariability="constant"
+        intervalDecimal="0.01"/>
+    <Int32 name="ticks" valueReference="2" causality="output" variability="discrete" clocks="1"
+        initial="exact" start="0"/>
+  </ModelVariables>
+  <ModelStructure>
+    <Output valueReference="2"/>
+  </ModelStructure>
+</fmiModelDescription>
+"""
+
+
+@pytest.fixture()
+def scheduled_only(tmp_path) -> Path:
+    path = tmp_path / "Clocks.fmu"
+    with zipfile.ZipFile(path, "w") as zf:
+        zf.writestr("modelDescription.xml", SCHEDULED_MD)
+        zf.writestr("binaries/x86_64-linux/Clocks.so", b"\x7fELF not loaded by cosim check")
+    return path
+
+
+def test_scheduled_execution_only_fmu_is_named_as_unsupported(scheduled_only, capsys):
+    from fmpy import read_model_description
+
+    md = read_model_description(str(scheduled_only))  # a valid FMI 3 description
+    assert md.scheduledExecution is not None and md.coSimulation is None and md.modelExchange is None
+    rc, out = _check(capsys, scheduled_only)
+    assert rc == 1, out
+    assert "fmpy validation: ok" in out
+    assert "ScheduledExecution (Clocks): not supported by this testbench" in out
+    assert ("the FMU offers only the FMI 3 ScheduledExecution interface (model identifier 'Clocks'), "
+            "which this testbench does not support") in out
+    assert "export the model with a CoSimulation or ModelExchange interface" in out
+    assert "neither co-simulation nor model exchange" not in out
+
+
+def test_check_json_carries_the_same_findings(fmus, scheduled_only, capsys, tmp_path):
+    import json
+
+    rc, out = _check(capsys, scheduled_only, "--json")
+    rep = json.loads(out)
+    assert rc == 1 and rep["ok"] is False
+    assert rep["fmi_version"] == "3.0" and rep["model_name"] == "Clocks"
+    assert [p["problem"] for p in rep["problems"]] == [
+        "the FMU offers only the FMI 3 ScheduledExecution interface (model identifier 'Clocks'), which "
+        "this testbench does not support: it runs co-simulation and model exchange FMUs"]
+    assert rep["problems"][0]["fix"] == "export the model with a CoSimulation or ModelExchange interface"
+    # a good FMU with its mapping: sections with status and the resolved mapping as items
+    rc, out = _check(capsys, fmus["jack"], "--scenario", _scenario(tmp_path, fmus["jack"]), "--json")
+    rep = json.loads(out)
+    assert rc == 0 and rep["ok"] is True and rep["problems"] == []
+    by_title = {s["title"]: s for s in rep["sections"]}
+    assert by_title["archive"]["status"] == "ok" and by_title["binaries"]["status"] == "ok"
+    assert by_title["CoSimulation (vendor_jack)"]["status"] == "info"
+    plant = next(s for t, s in by_title.items() if t.endswith(": plant"))
+    assert plant["status"] == "ok" and "y <- jack.x_piston x 0.001" in plant["items"]
+    # the text report is the same data
+    rc, text = _check(capsys, fmus["jack"], "--scenario", _scenario(tmp_path, fmus["jack"]))
+    for s in rep["sections"]:
+        assert s["title"] in text and all(i in text for i in s["items"])
