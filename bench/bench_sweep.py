@@ -1,6 +1,16 @@
-"""Sweep throughput and per-run overhead.
+"""Sweep throughput and per-run overhead; a long campaign's throughput, failures and worker memory.
 
     .venv/bin/python bench/bench_sweep.py [--points 4] [--stop 1.0] [--repeat 1] [--dask]
+    .venv/bin/python bench/bench_sweep.py --runs 1000 [--workers 2] [--stop 1.0] [--recycle N]
+
+``--runs N`` runs only the long campaign: scenarios/sweep_montecarlo.yaml with N/2 draws (both
+controllers, so N runs of ``--stop`` s) on ``--workers`` local workers, as a user would. It prints
+the wall time, runs/s, the failed runs, the worker processes started, and for each worker its
+resident memory (RSS) before its first run and after its last one, with the growth per run.
+``--recycle`` sets how many runs a worker makes before a fresh one replaces it (0: never).
+Targets: it completes, with 0 failures and flat worker memory.
+
+Without ``--runs``:
 
 1. Throughput: a sweep of ``--points`` masses x {ISM, CF} runs of ``--stop`` s on the nominal base,
    with 1 and 2 local workers (fresh results folder each time, so nothing is reused), and the
@@ -28,8 +38,71 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def _noop():
+def _noop(_arg=None):
     return 0
+
+
+def _rss_kB() -> int:
+    """This process's resident set size [kB]."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
+
+
+def _measured(job):
+    """Run a sweep task in a worker and note the worker's RSS before and after it."""
+    fn, arg = job
+    before = _rss_kB()
+    res = dict(fn(arg))
+    res["bench_rss_kB"] = (before, _rss_kB())
+    return res
+
+
+def long_campaign(runs: int, workers: int, stop: float, recycle: int | None) -> int:
+    """scenarios/sweep_montecarlo.yaml with runs/2 draws on local workers; prints its figures."""
+    from cosim.sweep import LocalExecutor, load_sweep, run_sweep
+
+    class MeasuredExecutor(LocalExecutor):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            self.results = []
+
+        def submit(self, fn, arg):
+            f = super().submit(_measured, (fn, arg))
+            f.add_done_callback(lambda f: f.exception() is None and self.results.append(f.result()))
+            return f
+
+    text = (ROOT / "scenarios" / "sweep_montecarlo.yaml").read_text()
+    text = text.replace("base: nominal.yaml", f"base: {ROOT / 'scenarios' / 'nominal.yaml'}")
+    text = text.replace("samples: 10", f"samples: {max(1, runs // 2)}")
+    print(f"{os.cpu_count()} CPUs; load average before: {os.getloadavg()[0]:.2f}")
+    with tempfile.TemporaryDirectory(prefix="bench-sweep-long-") as tmp:
+        path = Path(tmp) / "long.yaml"
+        path.write_text(text)
+        sw = load_sweep(path, [f"time.stop={stop}"])
+        ex = MeasuredExecutor(workers, recycle=recycle)
+        print(f"{len(sw.tasks)} runs of {stop:g} s (sweep_montecarlo, {len(sw.tasks) // 2} draws x ISM, CF) on "
+              f"{workers} local worker(s), recycle {recycle or 'off'}", flush=True)
+        t0 = time.perf_counter()
+        res = run_sweep(sw, out=Path(tmp) / "out", executor=ex, progress=True, resume=False, report=False)
+        wall = time.perf_counter() - t0
+        df = res.dataframe()
+        print(f"completed: {len(df)} of {len(sw.tasks)} runs in {wall:.1f} s = {len(df) / wall:.2f} runs/s; "
+              f"{res.n_failed} failed; {ex.started} worker process(es) started")
+        for err in sorted(set(df.loc[df["status"] != "ok", "error"].astype(str)))[:5]:
+            print(f"  failure: {err}")
+        by_pid: dict = {}
+        for r in ex.results:
+            by_pid.setdefault(r["pid"], []).append(r["bench_rss_kB"])
+        print("worker memory (RSS, MB): before its first run -> after its last run")
+        for pid, rss in sorted(by_pid.items()):
+            first, last = rss[0][0], rss[-1][1]
+            after_first = rss[0][1]
+            n = len(rss)
+            per_run = (last - after_first) / (n - 1) if n > 1 else float("nan")
+            print(f"  pid {pid}: {n} runs, {first / 1024:.1f} -> {last / 1024:.1f} MB "
+                  f"({after_first / 1024:.1f} MB after its first run; then {per_run:+.1f} kB per run)")
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+    return 0 if res.n_failed == 0 and len(df) == len(sw.tasks) else 1
 
 
 def sweep_file(d: Path, points: int) -> Path:
@@ -88,21 +161,19 @@ def throughput(path: Path, stop: float, workers: int, out: Path, scheduler=None,
 
 
 def components(stop: float) -> dict:
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
     from cosim.controllers import start_controller
     from cosim.fmu import extract_fmu
     from cosim.master import MEASUREMENTS, open_plant, plant_fmu_path
     from cosim.scenario import load_scenario
-    from cosim.sweep import _warm_worker
+    from cosim.sweep import LocalExecutor
 
     out = {}
     t = []
     for _ in range(3):
         t0 = time.perf_counter()
-        with ProcessPoolExecutor(1, mp_context=mp.get_context("forkserver"), initializer=_warm_worker) as ex:
-            ex.submit(_noop).result()
+        ex = LocalExecutor(1)
+        ex.submit(_noop, None).result()
+        ex.shutdown()
         t.append(time.perf_counter() - t0)
     out["worker process start (once per worker)"] = statistics.median(t)
     sc = load_scenario(ROOT / "scenarios" / "nominal.yaml", [f"time.stop={stop}"])
@@ -195,8 +266,18 @@ def main(argv=None) -> int:
     ap.add_argument("--dask", action="store_true", help="also time a Dask LocalCluster of 2 workers")
     ap.add_argument("--spin-us", type=float, default=None,
                     help="controller link busy-poll time (default: the sweep's automatic choice)")
+    ap.add_argument("--runs", type=int, default=None,
+                    help="only the long campaign: sweep_montecarlo with this many runs")
+    ap.add_argument("--workers", type=int, default=2, help="local workers of the long campaign")
+    ap.add_argument("--recycle", type=int, default=None,
+                    help="long campaign: replace each worker after this many runs (0: never; "
+                         "default: cosim.sweep.DEFAULT_RECYCLE)")
     args = ap.parse_args(argv)
-    import os
+    if args.runs is not None:
+        from cosim.sweep import DEFAULT_RECYCLE
+
+        return long_campaign(args.runs, args.workers, args.stop,
+                             DEFAULT_RECYCLE if args.recycle is None else args.recycle)
 
     print(f"{os.cpu_count()} CPUs; load average before: {os.getloadavg()[0]:.2f}")
     with tempfile.TemporaryDirectory(prefix="bench-sweep-") as tmp:

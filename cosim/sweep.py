@@ -7,7 +7,7 @@ strictly as a scenario: errors name the file, the line and the field path.
 One code path runs every sweep: :func:`expand` builds a list of :class:`RunTask` (a fully resolved
 scenario dict, a controller name and a content-hash key), and :func:`run_sweep` submits them through a
 tiny executor interface with two implementations, local worker processes
-(:class:`LocalExecutor`, ``concurrent.futures``) and a Dask distributed cluster
+(:class:`LocalExecutor`, a small pool of forkserver processes) and a Dask distributed cluster
 (:class:`DaskExecutor`). Each task runs :func:`cosim.master.run_one` into
 ``OUT/<sweep>/runs/<key>/<controller>/`` in a worker and returns a small dict; the parent writes
 ``OUT/<sweep>/runs.csv`` (atomically, sorted by run index) as results arrive. A run whose
@@ -544,12 +544,17 @@ def _manifest_fmu_sha(run_dir) -> str | None:
 ONE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 _BUSY = False
+_INTERRUPTED = False
 
 
 def _on_sigint(signum, frame):  # pragma: no cover - runs in workers
-    if _BUSY:
+    """Ctrl-C in a worker: a run in progress stops cleanly (once: a second SIGINT must not break
+    the run's own clean-up); an idle worker ignores it, since the parent ends it by closing its
+    connection."""
+    global _INTERRUPTED
+    if _BUSY and not _INTERRUPTED:
+        _INTERRUPTED = True
         raise KeyboardInterrupt  # run_one stops cleanly; execute_task reports "interrupted"
-    os._exit(130)  # an idle worker just leaves, without a traceback
 
 
 def _warm_worker() -> None:  # pragma: no cover - runs in workers
@@ -569,20 +574,98 @@ def _warm_worker() -> None:  # pragma: no cover - runs in workers
 
 # -- executors --------------------------------------------------------------------------------------
 
+#: runs after which a local worker is replaced by a fresh one. pythonfmu 0.7.0's wrapper leaks each
+#: instance's module and class (about 100 to 150 kB per run, measured by bench/bench_sweep.py
+#: --runs); recycling bounds the workers' memory at the cost of one worker start and warm-up
+#: (1 to 3 s) per 100 runs. 0 or None: never.
+DEFAULT_RECYCLE = 100
+
+
+class WorkerDied(CosimError):
+    """The worker process running a task died (a crash, or killed): only that task fails."""
+
+
+def _worker_main(conn, initializer) -> None:  # pragma: no cover - runs in workers
+    """A local worker: run ``(fn, arg)`` requests from ``conn`` one at a time and send back
+    ``("ok", result)`` or ``("error", exception)``; leave on ``None`` or when the parent is gone."""
+    global _INTERRUPTED
+    if initializer is not None:
+        initializer()
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return  # the parent closed the connection (shutdown) or died
+        if msg is None:
+            return
+        fn, arg = msg
+        _INTERRUPTED = False
+        try:
+            reply = ("ok", fn(arg))
+        except BaseException as e:  # noqa: BLE001 - sent to the parent, which owns the future
+            reply = ("error", e)
+        try:
+            conn.send(reply)
+        except (EOFError, OSError):
+            return
+        except Exception as e:  # the result or the exception would not pickle: say so instead
+            conn.send(("error", CosimError(f"worker: cannot return the result: {type(e).__name__}: {e}")))
+
+
+class _Worker:
+    def __init__(self, ctx, initializer):
+        parent, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_worker_main, args=(child, initializer), daemon=True)
+        self.proc.start()
+        child.close()
+        self.conn = parent
+        self.future = None      # the task it is running, if any
+        self.done = 0           # tasks finished
+        self.interrupted = False
+
+    def close(self, timeout: float) -> None:
+        try:
+            self.conn.send(None)
+        except (OSError, ValueError):
+            pass
+        self.conn.close()
+        self.proc.join(timeout)
+        if self.proc.is_alive():
+            self.proc.terminate()
+            self.proc.join(5.0)
+
+
 class LocalExecutor:
-    """Local worker processes (concurrent.futures). Workers are long-lived (numba code and imports stay
-    warm) and recycled every ``recycle`` runs, which bounds pythonfmu's per-instance leak. The
-    'forkserver' start method keeps workers free of the parent's threads and ends them with
-    os._exit, without interpreter finalisation."""
+    """Local worker processes, started with the 'forkserver' method (free of the parent's threads).
+
+    A small pool of its own rather than ``concurrent.futures.ProcessPoolExecutor``, for two reasons:
+
+    - a worker that dies (a segfault in an FMU, a kill) fails only the task it was running; a
+      replacement worker takes the next tasks. ProcessPoolExecutor marks the whole pool broken and
+      fails every queued task.
+    - recycling (a fresh worker after ``recycle`` tasks, :data:`DEFAULT_RECYCLE`) is done by this
+      pool's manager thread, which starts each replacement itself. ProcessPoolExecutor's
+      ``max_tasks_per_child`` stops replacing workers while a backlog is queued (CPython gh-115634,
+      Python 3.11 to 3.15 betas): a 1,000-run sweep stopped at run 200 and hung.
+
+    Workers are long-lived, so imports, numba code and the controller server stay warm. One
+    manager thread in the parent hands each idle worker one task at a time; futures are ordinary
+    ``concurrent.futures.Future`` objects.
+    """
 
     kind = "local"
 
-    def __init__(self, workers: int, recycle: int = 100):
+    def __init__(self, workers: int, recycle: int | None = DEFAULT_RECYCLE, initializer=_warm_worker):
         import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
+        import threading
+        from collections import deque
 
+        if recycle is not None and recycle < 0:
+            raise ValueError("recycle must be >= 0 tasks per worker (0 or None: never)")
         self.workers = workers
-        ctx = mp.get_context("forkserver")
+        self.recycle = recycle or None
+        self._initializer = initializer
+        self._ctx = mp.get_context("forkserver")
         # workers fork from the forkserver process and inherit its environment: start it with
         # single-threaded BLAS (if it is already running, _warm_worker sets the variables instead)
         saved = {k: os.environ.get(k) for k in ONE_THREAD_ENV}
@@ -596,11 +679,27 @@ class LocalExecutor:
             for k, v in saved.items():
                 if v is None:
                     os.environ.pop(k, None)
-        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                         initializer=_warm_worker, max_tasks_per_child=recycle)
+        self._pending: deque = deque()
+        self._pool: list[_Worker] = []
+        self._lock = threading.Lock()
+        self._wake_r, self._wake_w = self._ctx.Pipe(duplex=False)
+        self._stopping = False
+        self._cancel = False
+        self.started = 0        # worker processes started so far (recycled and replaced ones count)
+        self._thread = threading.Thread(target=self._manage, name="cosim-local-executor", daemon=True)
+        self._thread.start()
 
+    # -- the interface run_sweep uses
     def submit(self, fn, arg):
-        return self._pool.submit(fn, arg)
+        from concurrent.futures import Future
+
+        f = Future()
+        with self._lock:
+            if self._stopping:
+                raise RuntimeError("cannot submit to a LocalExecutor that is shut down")
+            self._pending.append((f, fn, arg))
+        self._wake()
+        return f
 
     def as_completed(self, futures):
         from concurrent.futures import as_completed
@@ -608,16 +707,155 @@ class LocalExecutor:
         return as_completed(futures)
 
     def shutdown(self, cancel: bool = False) -> None:
-        if cancel:
-            procs = list(getattr(self._pool, "_processes", {}).values())
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            for p in procs:  # our own worker processes: do not wait for a run to finish
-                if p.is_alive():
-                    p.terminate()
-            for p in procs:
-                p.join(5)
+        """Wait for every task, then end the workers. With ``cancel``, drop the queued tasks and
+        interrupt the running ones (SIGINT: run_one stops and marks its results incomplete), then
+        end the workers; a worker that does not leave within a few seconds is terminated."""
+        with self._lock:
+            self._stopping = True
+            self._cancel = self._cancel or cancel
+        self._wake()
+        self._thread.join()
+
+    # -- the manager thread
+    def _wake(self) -> None:
+        """Interrupt the manager's wait (a new task, or shutdown)."""
+        try:
+            self._wake_w.send_bytes(b"w")
+        except OSError:
+            pass  # the manager has already ended and closed its pipe: nothing to wake
+
+    def _manage(self) -> None:
+        try:
+            self._loop()
+        except BaseException as e:  # noqa: BLE001 - a bug here must not leave futures waiting forever
+            err = e if isinstance(e, Exception) else CosimError(f"local executor stopped: {e!r}")
+            for w in self._pool:
+                if w.future is not None and not w.future.done():
+                    w.future.set_exception(err)
+            with self._lock:
+                while self._pending:
+                    f, _, _ = self._pending.popleft()
+                    if f.set_running_or_notify_cancel():
+                        f.set_exception(err)
+        finally:
+            for w in self._pool:
+                w.close(timeout=10.0)
+            self._pool = []
+            self._wake_r.close()
+            self._wake_w.close()
+
+    def _loop(self) -> None:
+        import signal
+        import time as _time
+        from multiprocessing.connection import wait
+
+        cancel_deadline = None
+        while True:
+            with self._lock:
+                stopping, cancel = self._stopping, self._cancel
+                if cancel:
+                    while self._pending:
+                        self._pending.popleft()[0].cancel()
+            busy = [w for w in self._pool if w.future is not None]
+            if cancel:
+                for w in busy:
+                    if not w.interrupted and w.proc.pid is not None:
+                        w.interrupted = True
+                        try:
+                            os.kill(w.proc.pid, signal.SIGINT)
+                        except ProcessLookupError:
+                            pass
+                if cancel_deadline is None:
+                    cancel_deadline = _time.monotonic() + 5.0
+                if not busy or _time.monotonic() > cancel_deadline:
+                    for w in busy:  # did not stop within the grace time
+                        w.proc.terminate()
+                        w.future.set_exception(CosimError("cancelled: the run did not stop on SIGINT"))
+                    return
+            else:
+                self._dispatch()
+                busy = [w for w in self._pool if w.future is not None]
+                with self._lock:
+                    if stopping and not self._pending and not busy:
+                        return
+            conns = {w.conn: w for w in busy}
+            sentinels = {w.proc.sentinel: w for w in self._pool}
+            timeout = None if cancel_deadline is None else max(0.0, cancel_deadline - _time.monotonic())
+            ready = wait([self._wake_r, *conns, *sentinels], timeout)
+            for r in ready:
+                if r is self._wake_r:
+                    while self._wake_r.poll():
+                        self._wake_r.recv_bytes()
+                elif r in conns:
+                    self._collect(conns[r])
+            for r in ready:
+                if r in sentinels:
+                    w = sentinels[r]
+                    if w in self._pool:
+                        self._bury(w)
+
+    def _dispatch(self) -> None:
+        """Give each idle worker a task; start workers while tasks wait and the pool is not full."""
+        from multiprocessing.reduction import ForkingPickler
+
+        while True:
+            with self._lock:
+                if not self._pending:
+                    return
+                idle = next((w for w in self._pool if w.future is None), None)
+                if idle is None and len(self._pool) >= self.workers:
+                    return
+                f, fn, arg = self._pending.popleft()
+            if not f.set_running_or_notify_cancel():
+                continue
+            try:
+                request = ForkingPickler.dumps((fn, arg))
+            except Exception as e:  # fn or arg does not pickle
+                f.set_exception(e)
+                continue
+            if idle is None:
+                idle = _Worker(self._ctx, self._initializer)
+                self.started += 1
+                self._pool.append(idle)
+            idle.future = f
+            try:
+                idle.conn.send_bytes(request)
+            except OSError:
+                pass  # the worker is already dead: its sentinel reports it
+
+    def _collect(self, w: _Worker) -> None:
+        """Read a finished task's reply; recycle the worker when it has done its share."""
+        try:
+            status, value = w.conn.recv()
+        except (EOFError, OSError):
+            return  # died before replying: its sentinel reports it
+        except Exception as e:  # a reply that does not unpickle here (an odd exception class)
+            status, value = "error", CosimError(f"worker: unreadable reply: {type(e).__name__}: {e}")
+        f, w.future = w.future, None
+        w.done += 1
+        if status == "ok":
+            f.set_result(value)
         else:
-            self._pool.shutdown(wait=True)
+            f.set_exception(value)
+        if self.recycle is not None and w.done >= self.recycle:
+            self._pool.remove(w)
+            w.close(timeout=10.0)
+
+    def _bury(self, w: _Worker) -> None:
+        """A worker process ended: fail the task it was running (only that one) and forget it."""
+        if w.future is not None and w.conn.poll():
+            self._collect(w)  # it replied, then ended
+            if w not in self._pool:
+                return  # recycled by _collect
+        self._pool.remove(w)
+        if w.future is not None:
+            w.proc.join(1.0)
+            f, w.future = w.future, None
+            from controller.link import _describe_exit
+
+            f.set_exception(WorkerDied(f"worker process {w.proc.pid} died "
+                                       f"({_describe_exit(w.proc.exitcode)}) during this run"))
+        w.conn.close()
 
 
 class DaskExecutor:

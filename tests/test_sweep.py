@@ -300,3 +300,123 @@ server.stop()
     first, second, error, restarted = json.loads(out.strip().splitlines()[-1])
     assert first == second == "ok", error
     assert restarted
+
+
+# -- the local executor: recycling, dead workers, Ctrl-C ----------------------------------------------
+
+def _run_guarded(fn, timeout_s=600.0):
+    """Run fn() in a thread: a hang fails the test instead of stopping the suite."""
+    import threading
+
+    box = {}
+
+    def target():
+        try:
+            box["value"] = fn()
+        except BaseException as e:  # noqa: BLE001 - re-raised below, in the test's thread
+            box["error"] = e
+    th = threading.Thread(target=target, daemon=True)
+    th.start()
+    th.join(timeout_s)
+    assert not th.is_alive(), "the sweep hung"
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
+
+
+def test_sweep_longer_than_workers_times_recycle_completes(tmp_path):
+    """Recycling a worker every 2 runs on 2 workers, 7 runs: ProcessPoolExecutor's
+    max_tasks_per_child stopped after workers x recycle = 4 runs and hung (CPython gh-115634)."""
+    from cosim.sweep import LocalExecutor
+
+    p = _sweep(tmp_path, "controllers: [CF]\nparameters:\n  plant.parameters.M: "
+                         "{values: [0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4]}\n")
+    ex = LocalExecutor(2, recycle=2)
+    res = _run_guarded(lambda: run_sweep(load_sweep(p, ["time.stop=0.05"]), out=tmp_path / "out",
+                                         executor=ex, progress=False, report=False))
+    assert res.ok and res.n_run == 7
+    assert list(res.dataframe()["status"]) == ["ok"] * 7
+    assert ex.started >= 4  # 7 runs at 2 per worker: the workers were really replaced
+
+
+def _crash_sweep(tmp_path) -> Path:
+    """CF on the vendor jack FMU variant that aborts its process (SIGABRT) in doStep once
+    t >= crash_at, loaded in the worker (isolation: none): point 2 crashes its worker."""
+    import yaml
+
+    from _vendor import JACK, build_c
+
+    fmu = build_c.build_c_fmu("crash", tmp_path / "fmu", "2.0")
+    base = tmp_path / "crash_base.yaml"
+    base.write_text(yaml.safe_dump({
+        "name": "crash_base", "plant": {"fmu": str(fmu), "signals": JACK, "parameters": {"crash_at": 1.0}},
+        "time": {"stop": 0.05, "step": 0.001}, "controllers": [{"name": "CF", "cf": {}}],
+        "record": {"mat": False, "plots": False}}))
+    p = tmp_path / "crash_sweep.yaml"
+    p.write_text(f"name: crash\nbase: {base}\nparameters:\n"
+                 "  plant.parameters.crash_at: {values: [1.0, 1.0, 0.02, 1.0, 1.0, 1.0]}\n")
+    return p
+
+
+def test_a_worker_that_dies_fails_only_its_own_run(tmp_path):
+    """A worker that dies mid-run (here a vendor FMU aborts it) fails that run alone; a new worker
+    takes the others, which complete. On resume the ok runs are kept and the failed one runs again."""
+    from cosim.sweep import LocalExecutor
+
+    p = _crash_sweep(tmp_path)
+    ex = LocalExecutor(2)
+    res = _run_guarded(lambda: run_sweep(load_sweep(p), out=tmp_path / "out", executor=ex,
+                                         progress=False, report=False))
+    df = res.dataframe()
+    assert list(df["status"]) == ["ok", "ok", "failed", "ok", "ok", "ok"]
+    assert res.n_failed == 1
+    err = df["error"][2]
+    assert err.startswith("worker failed: worker process") and "died (killed by signal SIGABRT)" in err
+    assert ex.started == 3  # two, and one replacement
+    again = _run_guarded(lambda: run_sweep(load_sweep(p), out=tmp_path / "out", workers=1,
+                                           progress=False, report=False))
+    assert again.n_skipped == 5 and again.n_run == 1 and again.n_failed == 1
+
+
+def test_ctrl_c_on_a_local_sweep_exits_130_and_leaves_no_process(tmp_path):
+    """SIGINT to the sweep's process group, as a terminal's Ctrl-C: the runs in progress stop, the
+    command exits 130 with one line, what finished is kept, and every worker process leaves."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    p = _sweep(tmp_path, "controllers: [CF]\nparameters:\n  plant.parameters.M: "
+                         "{grid: {start: 0.8, stop: 1.8, num: 40}}\n")
+    out = tmp_path / "out"
+    cosim = Path(sys.executable).with_name("cosim")
+    proc = subprocess.Popen([str(cosim), "sweep", str(p), "--workers", "2", "--out", str(out), "--quiet",
+                             "--set", "time.stop=0.3"], cwd=ROOT, start_new_session=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    runs_csv = out / "t" / "runs.csv"
+    try:
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and proc.poll() is None:
+            if runs_csv.is_file() and len(runs_csv.read_text().splitlines()) >= 3:  # header + 2 runs
+                break
+            time.sleep(0.1)
+        assert proc.poll() is None, proc.communicate()
+        os.killpg(proc.pid, signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "interrupted" in stderr, stderr
+    df = read_runs(out / "t")
+    assert 2 <= len(df) < 40 and (df["status"] == "ok").all()
+    deadline = time.monotonic() + 60  # the workers and their controller servers leave
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.2)
+    else:
+        pytest.fail("processes of the sweep are still running after Ctrl-C")
