@@ -1,4 +1,19 @@
-"""Static part of the servodistributors: the 2-D flow table and its C1 interpolation.
+"""Static flows: the ISO 6358 restriction law, and the servodistributors' 2-D flow table with its
+C1 interpolation.
+
+ISO 6358 restriction (sonic conductance C [m3/(s.Pa)], critical pressure ratio b), from the
+upstream state (p_up [Pa], T_up [K]) to p_down, with the laminar end that keeps the slope finite
+at r = 1 (r_lam = R_LAM = 0.995)::
+
+    qm = C * rho0 * p_up * sqrt(T0 / T_up) * phi(p_down / p_up)        rho0 = 1.185 kg/m3, T0 = 293.15 K
+    phi(r) = 1                                    r <= b          (choked)
+    phi(r) = sqrt(1 - ((r - b) / (1 - b))**2)     b < r <= r_lam  (subsonic)
+    phi(r) = phi(r_lam) * (1 - r) / (1 - r_lam)   r_lam < r <= 1  (laminar, linear near r = 1)
+
+``make_flow_table.py`` generates the valve table with this law, and the plant's leak orifices
+(chamber.py) use it directly. Its steepest slope is the laminar one,
+``|d qm / d p_down| <= C * rho0 * sqrt(T0 / T_up) * phi(r_lam) / (1 - r_lam)`` (the same bound holds
+for p_up), which sets the stiffness of a leak near pressure equality.
 
 The table (``data/valve_flow_table.csv``, layout documented in ``make_flow_table.py``) gives the
 mass flow through each passage of a three-way valve as ``qm(u_eff, ratio)`` at a reference upstream
@@ -22,6 +37,40 @@ import numpy as np
 from ._jit import njit
 
 TABLE_PATH = Path(__file__).parent / "data" / "valve_flow_table.csv"
+
+RHO0 = 1.185  # kg/m3, ISO 6358 reference density
+T0 = 293.15  # K, ISO 6358 reference temperature
+R_LAM = 0.995  # start of the laminar end of phi (the valve table's default, and the leaks')
+
+
+# ----------------------------------------------------------------------------------------------
+# ISO 6358 restriction
+
+@njit(inline="always")
+def phi_iso6358(r, b, r_lam):
+    """ISO 6358 flow function of the pressure ratio r = p_down/p_up, with a laminar end above r_lam."""
+    if r <= b:
+        return 1.0
+    if r <= r_lam:
+        d = (r - b) / (1.0 - b)
+        x = 1.0 - d * d
+        return math.sqrt(x) if x > 0.0 else 0.0
+    d = (r_lam - b) / (1.0 - b)
+    return math.sqrt(1.0 - d * d) * (1.0 - r) / (1.0 - r_lam)
+
+
+@njit(inline="always")
+def orifice_flow(C, b, p_up, T_up, p_down):
+    """Mass flow [kg/s] >= 0 through an ISO 6358 restriction (C [m3/(s.Pa)], b) from p_up [Pa],
+    T_up [K] to p_down [Pa] <= p_up, with the laminar end at R_LAM."""
+    return C * RHO0 * p_up * math.sqrt(T0 / T_up) * phi_iso6358(p_down / p_up, b, R_LAM)
+
+
+@njit(inline="always")
+def laminar_slope(b):
+    """phi(r_lam) / (1 - r_lam): the steepest |d phi / d r| of phi_iso6358 with critical ratio b."""
+    d = (R_LAM - b) / (1.0 - b)
+    return math.sqrt(1.0 - d * d) / (1.0 - R_LAM)
 
 
 class FlowTable:

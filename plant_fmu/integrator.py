@@ -12,6 +12,11 @@ State vector x (11 entries, SI):
 equation at high speed), all in one jitted call with no allocation. The input voltages are held
 constant over the step (zero-order hold), so the right-hand side is smooth inside a step. The
 result depends only on (x, inputs, h, parameters), which makes FMU state restore bit-exact.
+
+The tunable parameters (parameters.TUNABLE: the faults, p_supply, M) are read from ``prm`` at every
+evaluation, so a new value written there between two steps acts from the next step on
+(``Plant.tune`` does it with validation). With every fault at its default, every added term is an
+exact zero or skipped, and the results are bit-identical to the plant without faults.
 """
 from __future__ import annotations
 
@@ -21,10 +26,10 @@ import numpy as np
 from ._jit import njit
 
 from . import parameters as P
-from .chamber import chamber_rhs, volumes, wall_area
-from .flow_table import valve_flows
+from .chamber import chamber_rhs, leak_between, leak_to_atmosphere, volumes, wall_area
+from .flow_table import RHO0, T0, laminar_slope, valve_flows
 from .mechanics import acceleration, end_stop_force, lugre
-from .valve import saturate, spool_rhs
+from .valve import saturate, servodistributor_rhs
 
 N_STATES = 11
 IX_UP, IX_WP, IX_UN, IX_WN, IX_PP, IX_TP, IX_PN, IX_TN, IX_Y, IX_V, IX_Z = range(N_STATES)
@@ -59,9 +64,13 @@ def rhs(x, u_sat_P, u_sat_N, prm, ug, rg, coef, p_ref, T_ref, dx, out):
     v = x[IX_V]
     z = x[IX_Z]
 
-    # servodistributor dynamics (eq. 22)
-    dx[IX_UP], dx[IX_WP] = spool_rhs(u_eff_P, x[IX_WP], u_sat_P, prm[P.I_omega_valve], prm[P.I_zeta_valve])
-    dx[IX_UN], dx[IX_WN] = spool_rhs(u_eff_N, x[IX_WN], u_sat_N, prm[P.I_omega_valve], prm[P.I_zeta_valve])
+    # servodistributor dynamics (eq. 22), with gain loss and stuck spool
+    dx[IX_UP], dx[IX_WP] = servodistributor_rhs(u_eff_P, x[IX_WP], u_sat_P, prm[P.I_omega_valve],
+                                                prm[P.I_zeta_valve], prm[P.I_valve_gain_P],
+                                                prm[P.I_valve_stuck_P])
+    dx[IX_UN], dx[IX_WN] = servodistributor_rhs(u_eff_N, x[IX_WN], u_sat_N, prm[P.I_omega_valve],
+                                                prm[P.I_zeta_valve], prm[P.I_valve_gain_N],
+                                                prm[P.I_valve_stuck_N])
 
     # static valve part: flow table
     qin_P, qout_P = valve_flows(u_eff_P, p_P, T_P, p_s, p_e, T_r, ug, rg, coef, p_ref, T_ref)
@@ -71,21 +80,41 @@ def rhs(x, u_sat_P, u_sat_N, prm, ug, rg, coef, p_ref, T_ref, dx, out):
     qin_N *= k_q
     qout_N *= k_q
 
+    # seal faults: ISO 6358 leaks; what flows in carries its upstream temperature (eq. 23)
+    qx_P = 0.0  # inflow into P from chamber N, at T_N
+    qx_N = 0.0  # inflow into N from chamber P, at T_P
+    if prm[P.I_C_leak_PN] > 0.0:
+        q_PN, q_NP = leak_between(prm[P.I_C_leak_PN], prm[P.I_b_leak_PN], p_P, T_P, p_N, T_N)
+        qout_P += q_PN
+        qx_N = q_PN
+        qout_N += q_NP
+        qx_P = q_NP
+    if prm[P.I_C_leak_P] > 0.0:  # to the atmosphere (p_exhaust); air drawn in at T_supply
+        q_in, q_out = leak_to_atmosphere(prm[P.I_C_leak_P], prm[P.I_b_leak_P], p_P, T_P, p_e, T_r)
+        qin_P += q_in
+        qout_P += q_out
+    if prm[P.I_C_leak_N] > 0.0:
+        q_in, q_out = leak_to_atmosphere(prm[P.I_C_leak_N], prm[P.I_b_leak_N], p_N, T_N, p_e, T_r)
+        qin_N += q_in
+        qout_N += q_out
+
     # chambers (eq. 23, 24)
     V_P, V_N = volumes(y, S, prm[P.I_stroke], prm[P.I_V_dead])
     dV_P = S * v
     dV_N = -S * v
     Sc_P = wall_area(V_P, S, prm[P.I_D_bore], prm[P.I_d_rod])
     Sc_N = wall_area(V_N, S, prm[P.I_D_bore], prm[P.I_d_rod])
-    dx[IX_PP], dx[IX_TP] = chamber_rhs(p_P, T_P, V_P, dV_P, qin_P, qout_P, T_r, T_c, lam, Sc_P, r, gamma)
-    dx[IX_PN], dx[IX_TN] = chamber_rhs(p_N, T_N, V_N, dV_N, qin_N, qout_N, T_r, T_c, lam, Sc_N, r, gamma)
+    dx[IX_PP], dx[IX_TP] = chamber_rhs(p_P, T_P, V_P, dV_P, qin_P, qout_P, T_r, T_c, lam, Sc_P, r, gamma,
+                                       qx_P, T_N)
+    dx[IX_PN], dx[IX_TN] = chamber_rhs(p_N, T_N, V_N, dV_N, qin_N, qout_N, T_r, T_c, lam, Sc_N, r, gamma,
+                                       qx_N, T_P)
 
     # mechanics (eq. 25)
     F_pneumatic = S * (p_P - p_N)
     F_f, dz = lugre(v, z, prm[P.I_F_static], prm[P.I_F_coulomb], prm[P.I_v_stribeck],
                     prm[P.I_sigma0], prm[P.I_sigma1])
     F_stop = end_stop_force(y, v, prm[P.I_stroke], prm[P.I_K_stop], prm[P.I_B_stop])
-    a = acceleration(F_pneumatic, F_f, v, y, F_stop, M, prm[P.I_b_v], prm[P.I_K_spring])
+    a = acceleration(F_pneumatic, F_f, v, y, F_stop, M, prm[P.I_b_v], prm[P.I_K_spring], prm[P.I_F_load])
     dx[IX_Y] = v
     dx[IX_V] = a
     dx[IX_Z] = dz
@@ -99,8 +128,8 @@ def rhs(x, u_sat_P, u_sat_N, prm, ug, rg, coef, p_ref, T_ref, dx, out):
     out[6] = T_N
     out[7] = F_pneumatic
     out[8] = F_f + prm[P.I_b_v] * v
-    out[9] = qin_P - qout_P
-    out[10] = qin_N - qout_N
+    out[9] = qin_P - qout_P + qx_P   # net mass flow into each chamber: valve and leaks
+    out[10] = qin_N - qout_N + qx_N
     out[11] = u_eff_P
     out[12] = u_eff_N
 
@@ -118,7 +147,9 @@ def n_substeps_for(x, h, prm):
     the linearised plant asks for it (h/n*lam <= 1.6, inside RK4's stability interval of 2.78). lam sums the LuGre
     bristle rate sigma0*|v|/F_c (at the largest |v| the net force allows within the step), the
     bristle oscillation and damping, the laminar valve flow
-    against the chamber capacity, and the end-stop contact when near a stop.
+    against the chamber capacity, the leaks' laminar flow against it (a leak's orifice is as steep
+    near equal pressures as the valve's: gamma*r*T/V * C*rho0*sqrt(T0/T_up)*phi(r_lam)/(1 - r_lam),
+    counted once per chamber a leak touches), and the end-stop contact when near a stop.
     """
     n_min = int(math.ceil(prm[P.I_n_substeps] * h / 1e-3 - 1e-9))  # n_substeps per millisecond
     M = prm[P.I_M]
@@ -136,6 +167,13 @@ def n_substeps_for(x, h, prm):
     V_min = V_P if V_P < V_N else V_N
     T_max = max(x[IX_TP], x[IX_TN], prm[P.I_T_supply])
     lam += prm[P.I_gamma] * prm[P.I_r_gas] * T_max / V_min * prm[I_DQDP] * prm[P.I_flow_scale]
+    # the leaks' laminar end, the same way (conductance times steepest slope of phi)
+    k_leak = (prm[P.I_C_leak_P] * laminar_slope(prm[P.I_b_leak_P])
+              + prm[P.I_C_leak_N] * laminar_slope(prm[P.I_b_leak_N])
+              + 2.0 * prm[P.I_C_leak_PN] * laminar_slope(prm[P.I_b_leak_PN]))
+    if k_leak > 0.0:
+        T_min = min(x[IX_TP], x[IX_TN], prm[P.I_T_supply])
+        lam += prm[P.I_gamma] * prm[P.I_r_gas] * T_max / V_min * RHO0 * math.sqrt(T0 / T_min) * k_leak
     # end stops (contact now or reachable within the step)
     y_lim = 0.5 * prm[P.I_stroke]
     d = abs(x[IX_Y]) + v * h - y_lim
@@ -156,6 +194,10 @@ def do_step(x, u_P, u_N, h, prm, ug, rg, coef, p_ref, T_ref, work, out):
     u_max = prm[P.I_u_max]
     us_P = saturate(u_P, u_max)
     us_N = saturate(u_N, u_max)
+    if prm[P.I_valve_stuck_P] != 0.0:  # a seized spool has no rate (valve.py)
+        x[IX_WP] = 0.0
+    if prm[P.I_valve_stuck_N] != 0.0:
+        x[IX_WN] = 0.0
     n = n_substeps_for(x, h, prm)
     dt = h / n
     k1 = work[0]
@@ -227,6 +269,17 @@ class Plant:
         self.u_P = 0.0
         self.u_N = 0.0
         outputs(self.x, 0.0, 0.0, *self.args, self.work, self.out)
+
+    def tune(self, name: str, value: float) -> None:
+        """Set the tunable parameter ``name`` (parameters.TUNABLE) to ``value`` between two steps,
+        as an FMU importer does: validated with the others (ParameterError), then written into the
+        packed ``prm`` that the next step reads. KeyError for a parameter that is not tunable."""
+        if name not in P.TUNABLE:
+            raise KeyError(f"plant parameter {name!r} is not tunable (tunable: {', '.join(sorted(P.TUNABLE))})")
+        vals = dict(self.values, **{name: float(value)})
+        P.validate(vals)
+        self.values = vals
+        self.prm[P.INDEX[name]] = vals[name]
 
     def step(self, u_P: float, u_N: float, h: float) -> int:
         self.u_P = float(u_P)

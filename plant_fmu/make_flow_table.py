@@ -19,7 +19,8 @@ ratio b(u)::
     phi(r) = phi(r_lam) * (1 - r) / (1 - r_lam)   r_lam < r <= 1  (laminar, linear near r = 1)
 
 with rho0 = 1.185 kg/m3 and T0 = 293.15 K (ISO 6358 reference). The laminar region removes the
-infinite slope of the square-root law at r = 1. The spool opening gives::
+infinite slope of the square-root law at r = 1. phi is ``flow_table.phi_iso6358``, the function the
+plant's leak orifices use. The spool opening gives::
 
     C_S(u) = sqrt(C_leak**2 + (C_max**2 - C_leak**2) * max(u / u_max, 0)**2)
     C_E(u) = C_S(-u)
@@ -49,18 +50,15 @@ from pathlib import Path
 
 import numpy as np
 
-RHO0 = 1.185  # kg/m3, ISO 6358 reference density
-T0 = 293.15  # K, ISO 6358 reference temperature
+from .flow_table import R_LAM, RHO0, T0
+from .flow_table import phi_iso6358 as _phi
+
 DEFAULT_OUT = Path(__file__).parent / "data" / "valve_flow_table.csv"
 
 
 def phi_iso6358(r: np.ndarray, b: float, r_lam: float) -> np.ndarray:
-    """ISO 6358 flow function of the pressure ratio r = p_down/p_up, with a laminar end."""
-    r = np.asarray(r, dtype=float)
-    phi_sub = np.sqrt(np.clip(1.0 - ((r - b) / (1.0 - b)) ** 2, 0.0, None))
-    phi_lam_at = np.sqrt(1.0 - ((r_lam - b) / (1.0 - b)) ** 2)
-    phi_lam = phi_lam_at * (1.0 - r) / (1.0 - r_lam)
-    return np.where(r <= b, 1.0, np.where(r <= r_lam, phi_sub, phi_lam))
+    """ISO 6358 flow function (``flow_table.phi_iso6358``) at each pressure ratio of r."""
+    return np.array([_phi(float(x), float(b), float(r_lam)) for x in np.ravel(r)]).reshape(np.shape(r))
 
 
 def conductance(x: np.ndarray, C_max: float, C_leak: float) -> np.ndarray:
@@ -84,7 +82,7 @@ def default_grids(u_max: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
 
 
 def make_table(C_max_dm3_s_bar: float = 2.4, b: float = 0.3, leak: float = 0.015,
-               r_lam: float = 0.995, p_ref: float = 7.0e5, T_ref: float = T0,
+               r_lam: float = R_LAM, p_ref: float = 7.0e5, T_ref: float = T0,
                u_max: float = 10.0):
     """Return (u, ratio, qm_S, qm_E) on the default grids; qm arrays have shape (nu, nr)."""
     C_max = C_max_dm3_s_bar * 1e-3 / 1e5  # dm3/(s.bar) -> m3/(s.Pa)
@@ -120,7 +118,7 @@ def main(argv=None) -> int:
     ap.add_argument("--C-max", type=float, default=2.4, help="sonic conductance at full opening, dm3/(s.bar)")
     ap.add_argument("--b", type=float, default=0.3, help="critical pressure ratio")
     ap.add_argument("--leak", type=float, default=0.015, help="null-leakage conductance / C_max")
-    ap.add_argument("--r-lam", type=float, default=0.995, help="start of the laminar region")
+    ap.add_argument("--r-lam", type=float, default=R_LAM, help="start of the laminar region")
     ap.add_argument("--p-ref", type=float, default=7.0e5, help="reference upstream pressure, Pa")
     args = ap.parse_args(argv)
     u, ratio, qm_S, qm_E, p_ref, T_ref = make_table(args.C_max, args.b, args.leak, args.r_lam, args.p_ref)

@@ -1,7 +1,11 @@
 """Carriage mechanics (paper eq. 25): springs, viscous and LuGre friction, end stops.
 
-    dv/dt = (S*(p_P - p_N) - F_f - b_v*v - K_r*y + F_stop) / M                    (eq. 25)
+    dv/dt = (S*(p_P - p_N) - F_f - b_v*v - K_r*y + F_stop + F_load) / M           (eq. 25)
     dy/dt = v
+
+F_load is an external force on the rod (> 0 towards +y; 0 in the paper's eq. 25), and M the moving
+mass; both are tunable parameters, read at every evaluation. A step in F_load is a load step; a
+step in M changes the mass at constant velocity (the added mass moves with the carriage).
 
 Friction F_f is the LuGre model (Canudas de Wit et al., 1995), which gives stiction, Coulomb and
 Stribeck effects, breakaway at F_static and no creep while stuck (under a constant force below
@@ -51,6 +55,6 @@ def end_stop_force(y, v, stroke, K_stop, B_stop):
 
 
 @njit(inline="always")
-def acceleration(F_pneumatic, F_f, v, y, F_stop, M, b_v, K_spring):
-    """dv/dt [m/s2] (eq. 25)."""
-    return (F_pneumatic - F_f - b_v * v - K_spring * y + F_stop) / M
+def acceleration(F_pneumatic, F_f, v, y, F_stop, M, b_v, K_spring, F_load):
+    """dv/dt [m/s2] (eq. 25, with the external force F_load)."""
+    return (F_pneumatic - F_f - b_v * v - K_spring * y + F_stop + F_load) / M

@@ -1,8 +1,10 @@
 """Plant parameters: names, defaults (SI), units, descriptions, and their validation.
 
 ``DEFAULTS`` maps each FMU parameter name to ``(value, unit, description)``. The FMU exposes every
-entry as an FMI parameter with that unit. ``pack(values)`` turns a name->value mapping into the flat
-float64 array that the jitted integrator reads (indices ``I_<name>``).
+entry as an FMI parameter with that unit; ``UNITS`` gives each unit's SI base-unit exponents. The
+parameters in ``TUNABLE`` (the faults of docs/plant.md "Plant faults", p_supply, M) may change
+between communication points. ``pack(values)`` turns a name->value mapping into the flat float64
+array that the jitted integrator reads (indices ``I_<name>``).
 
 This module is copied into the FMU's resources; it imports nothing from outside the package.
 """
@@ -48,6 +50,34 @@ DEFAULTS: dict[str, tuple[float, str, str]] = {
     # --- numerics
     "n_substeps": (10.0, "1", "minimum RK4 sub-steps per millisecond of doStep "
                               "(more are taken automatically when stiff)"),
+    # --- faults (tunable, docs/plant.md "Plant faults"); every default is the healthy plant
+    "F_load": (0.0, "N", "external force on the rod, > 0 pushes towards +y (a load that resists "
+                         "a move towards +y is < 0)"),
+    "valve_gain_P": (1.0, "1", "effectiveness of servodistributor P: its spool follows "
+                               "valve_gain_P*u_sat (1 = healthy, 0 = dead)"),
+    "valve_gain_N": (1.0, "1", "effectiveness of servodistributor N: its spool follows "
+                               "valve_gain_N*u_sat (1 = healthy, 0 = dead)"),
+    "valve_stuck_P": (0.0, "1", "1 = spool P seized where it is (its rate drops to 0), 0 = free"),
+    "valve_stuck_N": (0.0, "1", "1 = spool N seized where it is (its rate drops to 0), 0 = free"),
+    "C_leak_PN": (0.0, "m3/(s.Pa)", "ISO 6358 sonic conductance of a leak between chambers P and N "
+                                    "(piston seal); 0 = none"),
+    "b_leak_PN": (0.3, "1", "critical pressure ratio of the leak between the chambers"),
+    "C_leak_P": (0.0, "m3/(s.Pa)", "ISO 6358 sonic conductance of a leak from chamber P to the "
+                                   "atmosphere (at p_exhaust); 0 = none"),
+    "b_leak_P": (0.3, "1", "critical pressure ratio of the leak from chamber P"),
+    "C_leak_N": (0.0, "m3/(s.Pa)", "ISO 6358 sonic conductance of a leak from chamber N to the "
+                                   "atmosphere (at p_exhaust); 0 = none"),
+    "b_leak_N": (0.3, "1", "critical pressure ratio of the leak from chamber N"),
+}
+
+#: SI base-unit exponents (kg, m, s, K, A, rad) of every unit in DEFAULTS, for an FMU's
+#: UnitDefinitions
+UNITS: dict[str, dict[str, int]] = {
+    "kg": dict(kg=1), "m": dict(m=1), "m2": dict(m=2), "m3": dict(m=3), "m/s": dict(m=1, s=-1),
+    "N": dict(kg=1, m=1, s=-2), "N/m": dict(kg=1, s=-2), "N.s/m": dict(kg=1, s=-1),
+    "N.s/m2": dict(kg=1, m=-1, s=-1), "Pa": dict(kg=1, m=-1, s=-2), "K": dict(K=1),
+    "W/(m2.K)": dict(kg=1, s=-3, K=-1), "J/(kg.K)": dict(m=2, s=-2, K=-1), "rad/s": dict(s=-1, rad=1),
+    "V": dict(kg=1, m=2, s=-3, A=-1), "1": dict(), "m3/(s.Pa)": dict(kg=-1, m=4, s=1),
 }
 
 NAMES: tuple[str, ...] = tuple(DEFAULTS)
@@ -56,8 +86,16 @@ NAMES: tuple[str, ...] = tuple(DEFAULTS)
 #: communication points (scenario events, fault injection). The FMU writes a new value straight into
 #: the packed array ``prm`` that the integrator reads, so the physics must read them from ``prm`` at
 #: every right-hand-side evaluation and nothing may be derived from them once at initialisation.
-#: Every other parameter is ``fixed``: set before initialisation only.
-TUNABLE: frozenset[str] = frozenset()
+#: Every other parameter is ``fixed``: set before initialisation only. (The initial state, the
+#: valve's null-leakage equilibrium at the initial p_supply, is an initial condition, not a
+#: derived constant: a later p_supply acts from the next step on.)
+TUNABLE: frozenset[str] = frozenset({
+    "p_supply", "M", "F_load", "valve_gain_P", "valve_gain_N", "valve_stuck_P", "valve_stuck_N",
+    "C_leak_PN", "b_leak_PN", "C_leak_P", "b_leak_P", "C_leak_N", "b_leak_N"})
+
+#: upper bound (exclusive) of a leak's critical pressure ratio: the laminar end of the ISO 6358 law
+#: starts at 0.995 (flow_table.R_LAM), and b must lie below it
+B_LEAK_MAX = 0.995
 INDEX: dict[str, int] = {name: i for i, name in enumerate(NAMES)}
 N_PARAMS = len(NAMES)
 
@@ -97,8 +135,15 @@ def validate(values: dict[str, float]) -> None:
                  "sigma0", "K_stop"):
         _positive(name, values[name])
     for name in ("K_spring", "b_v", "F_coulomb", "sigma1", "B_stop", "lambda_wall", "d_rod",
-                 "flow_scale", "p_P0", "p_N0"):
+                 "flow_scale", "p_P0", "p_N0", "valve_gain_P", "valve_gain_N", "C_leak_PN",
+                 "C_leak_P", "C_leak_N"):
         _non_negative(name, values[name])
+    for name in ("valve_stuck_P", "valve_stuck_N"):
+        if values[name] not in (0.0, 1.0):
+            raise ParameterError(name, values[name], "must be 0 (free) or 1 (stuck)")
+    for name in ("b_leak_PN", "b_leak_P", "b_leak_N"):
+        if not 0.0 <= values[name] < B_LEAK_MAX:
+            raise ParameterError(name, values[name], f"must be in [0, {B_LEAK_MAX})")
     if not values["p_supply"] > values["p_exhaust"]:
         raise ParameterError("p_supply", values["p_supply"],
                              f"must be > p_exhaust = {values['p_exhaust']!r}")

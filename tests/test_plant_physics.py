@@ -389,3 +389,308 @@ def test_low_dry_friction_stays_stable(F_static, F_coulomb):
     assert np.all(np.isfinite(ys)) and np.all(np.isfinite(p.out))
     assert np.abs(ys).max() <= 0.025 + 1e-4
     assert ys.max() > 0.005 and ys.min() < -0.005
+
+
+# --------------------------------------------------------------------------- faults (tunable)
+
+from plant_fmu import parameters as PRM  # noqa: E402
+from plant_fmu.chamber import leak_between, leak_to_atmosphere  # noqa: E402
+from plant_fmu.flow_table import R_LAM, RHO0, T0, laminar_slope, orifice_flow, phi_iso6358  # noqa: E402
+from plant_fmu.integrator import IX_UN, IX_WN, IX_WP  # noqa: E402
+
+C_P = R / (GAMMA - 1.0) * GAMMA  # c_p [J/(kg.K)]
+
+#: sha256 of 1 s of the rich open-loop input (states, outputs and sub-step counts of every step),
+#: computed with the plant before it had faults (main at 29d735f): the zero-fault identity
+ZERO_FAULT_DIGESTS = {
+    "defaults": "d2fa6b01ec4a4a97ada86050f75ded199d9962321f6c4e02f684f89310c3013b",
+    "M=1.8, y0=-0.01, lambda=60, p_P0=2e5, low friction":
+        "dede96ae3f981773d1ba198144922f41232c08e51d0e554d5aba291744a4ad92",
+}
+_ZERO_FAULT_CASES = {
+    "defaults": {},
+    "M=1.8, y0=-0.01, lambda=60, p_P0=2e5, low friction":
+        {"M": 1.8, "y0": -0.01, "lambda_wall": 60.0, "p_P0": 2e5, "F_static": 2.0, "F_coulomb": 1.5},
+}
+
+
+def _digest(pl: Plant, tune_at: dict | None = None) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for k in range(1000):
+        for name, value in (tune_at or {}).get(k, {}).items():
+            pl.tune(name, value)
+        uP, uN = _rich_input(k * H)
+        n = pl.step(uP, uN, H)
+        h.update(pl.x.tobytes())
+        h.update(pl.out.tobytes())
+        h.update(np.int64(n).tobytes())
+    return h.hexdigest()
+
+
+@pytest.mark.parametrize("case", list(_ZERO_FAULT_CASES))
+def test_zero_fault_identity(case):
+    """Every fault at its default: the same bits as the plant before faults existed, step by step
+    (x86-64). So are leaks of zero conductance whatever their b, and faults set to their defaults
+    mid-run through the tunable path."""
+    vals = _ZERO_FAULT_CASES[case]
+    assert _digest(Plant(vals)) == ZERO_FAULT_DIGESTS[case]
+    assert _digest(Plant({**vals, "b_leak_PN": 0.5, "b_leak_P": 0.1, "b_leak_N": 0.9})) \
+        == ZERO_FAULT_DIGESTS[case]
+    healthy = {n: DEFAULTS[n][0] for n in PRM.TUNABLE if n not in ("M", "p_supply")}
+    assert _digest(Plant(vals), tune_at={300: healthy}) == ZERO_FAULT_DIGESTS[case]
+
+
+def test_tunable_parameters_are_declared_validated_and_tuned_into_prm():
+    assert PRM.TUNABLE <= set(DEFAULTS)
+    assert {"p_supply", "M", "F_load", "C_leak_PN", "C_leak_P", "C_leak_N", "valve_gain_P",
+            "valve_stuck_N"} <= PRM.TUNABLE
+    assert PRM.B_LEAK_MAX == R_LAM
+    assert {u for _, u, _ in DEFAULTS.values()} <= set(PRM.UNITS)
+    assert PRM.UNITS["m3/(s.Pa)"] == {"kg": -1, "m": 4, "s": 1}  # m3/s per kg/(m.s2)
+    pl = Plant()
+    pl.tune("C_leak_P", 1e-9)
+    assert pl.prm[PRM.INDEX["C_leak_P"]] == 1e-9 and pl.values["C_leak_P"] == 1e-9
+    for name, bad in (("valve_stuck_P", 0.5), ("b_leak_PN", 0.995), ("C_leak_N", -1e-9),
+                      ("valve_gain_N", -0.1), ("p_supply", 0.5e5), ("M", 0.0)):
+        before = pl.prm.copy()
+        with pytest.raises(ParameterError, match=name):
+            pl.tune(name, bad)
+        np.testing.assert_array_equal(pl.prm, before)  # nothing written
+    with pytest.raises(KeyError, match="not tunable"):
+        pl.tune("lambda_wall", 10.0)
+
+
+def _moving_state(pl: Plant) -> np.ndarray:
+    """A state where every tunable parameter matters: spools moving and open, pressures and
+    temperatures apart, the carriage moving."""
+    x = pl.x.copy()
+    x[IX_UP], x[IX_WP], x[IX_UN], x[IX_WN] = 4.0, 300.0, -3.0, -200.0
+    x[IX_PP], x[IX_TP], x[IX_PN], x[IX_TN] = 4.5e5, 310.0, 2.5e5, 280.0
+    x[IX_Y], x[IX_V] = 0.003, 0.2
+    return x
+
+
+def test_every_tunable_parameter_is_read_at_each_evaluation():
+    """The FMU writes a tuned value into prm between steps: the right-hand side must read each one
+    there (nothing derived at initialisation)."""
+    base = Plant({"C_leak_PN": 1e-9, "C_leak_P": 1e-9, "C_leak_N": 1e-9})
+    x = _moving_state(base)
+    d0 = base.derivatives(x, 6.0, -6.0)
+    other = {"p_supply": 6.0e5, "M": 1.5, "F_load": 200.0, "valve_gain_P": 0.5, "valve_gain_N": 0.5,
+             "valve_stuck_P": 1.0, "valve_stuck_N": 1.0, "C_leak_PN": 2e-9, "b_leak_PN": 0.6,
+             "C_leak_P": 2e-9, "b_leak_P": 0.1, "C_leak_N": 2e-9, "b_leak_N": 0.6}
+    assert set(other) == PRM.TUNABLE
+    for name, value in other.items():
+        pl = Plant(base.values)
+        pl.tune(name, value)
+        assert not np.array_equal(pl.derivatives(x, 6.0, -6.0), d0), name
+
+
+def _energy_and_mass(pl: Plant, x):
+    """(U [J], m [kg]) of each chamber at state x: U = p V/(gamma - 1), m = p V/(r T)."""
+    V_P, V_N = volumes(x[IX_Y], pl.values)
+    U = (x[IX_PP] * V_P / (GAMMA - 1.0), x[IX_PN] * V_N / (GAMMA - 1.0))
+    m = (x[IX_PP] * V_P / (R * x[IX_TP]), x[IX_PN] * V_N / (R * x[IX_TN]))
+    return U, m
+
+
+def _rates(pl: Plant, x):
+    """(dU/dt, dm/dt) of each chamber from the right-hand side at state x (rigid: v = 0)."""
+    dx = pl.derivatives(x, 0.0, 0.0)
+    V_P, V_N = volumes(x[IX_Y], pl.values)
+    dU = (V_P * dx[IX_PP] / (GAMMA - 1.0), V_N * dx[IX_PN] / (GAMMA - 1.0))
+    dm = tuple(V / R * (dx[ip] / x[iT] - x[ip] * dx[iT] / x[iT] ** 2)
+               for V, ip, iT in ((V_P, IX_PP, IX_TP), (V_N, IX_PN, IX_TN)))
+    return dU, dm
+
+
+@pytest.mark.parametrize("p_P, p_N", [(5.0e5, 2.0e5), (2.0e5, 5.0e5), (3.0e5, 2.99e5)])
+def test_leak_between_the_chambers_moves_mass_and_upstream_enthalpy(p_P, p_N):
+    """Eq. 23 with the piston-seal leak, valves shut, no heat exchange, carriage at rest: the mass
+    that leaves the high-pressure chamber enters the other one, with the enthalpy c_p*T of the
+    chamber it comes from (not T_supply, not the receiving chamber's)."""
+    C, b = 2e-9, 0.4
+    pl = Plant({"flow_scale": 0.0, "lambda_wall": 0.0, "C_leak_PN": C, "b_leak_PN": b})
+    x = pl.x.copy()
+    x[IX_PP], x[IX_TP], x[IX_PN], x[IX_TN] = p_P, 340.0, p_N, 270.0
+    (dU_P, dU_N), (dm_P, dm_N) = _rates(pl, x)
+    up, down = ((p_P, 340.0), (p_N, 270.0)) if p_P > p_N else ((p_N, 270.0), (p_P, 340.0))
+    q = orifice_flow(C, b, up[0], up[1], down[0])
+    assert q == pytest.approx(C * RHO0 * up[0] * math.sqrt(T0 / up[1])
+                              * phi_iso6358(down[0] / up[0], b, R_LAM), rel=1e-15)
+    sign = 1.0 if p_P > p_N else -1.0  # leaves P when p_P > p_N
+    assert dm_P == pytest.approx(-sign * q, rel=1e-12) and dm_N == pytest.approx(sign * q, rel=1e-12)
+    assert dU_P == pytest.approx(-sign * C_P * up[1] * q, rel=1e-12)
+    assert dU_N == pytest.approx(sign * C_P * up[1] * q, rel=1e-12)
+    pl.x[:] = x
+    pl.step(0.0, 0.0, 1e-6)
+    assert pl.output("qm_P") == pytest.approx(-sign * q, rel=1e-3)  # net flow out: valve + leak
+
+
+@pytest.mark.parametrize("p", [4.0e5, 0.6e5])
+def test_leak_to_the_atmosphere_vents_or_draws_air(p):
+    """Rod-seal leak of chamber P: above the atmosphere (p_exhaust) gas leaves at the chamber's
+    temperature; below, air enters at T_supply, as through the valve's exhaust port."""
+    C, b = 1e-9, 0.3
+    pl = Plant({"flow_scale": 0.0, "lambda_wall": 0.0, "C_leak_P": C, "b_leak_P": b})
+    x = pl.x.copy()
+    x[IX_PP], x[IX_TP] = p, 320.0
+    (dU_P, dU_N), (dm_P, dm_N) = _rates(pl, x)
+    p_e, T_r = pl.values["p_exhaust"], pl.values["T_supply"]
+    q_in, q_out = leak_to_atmosphere(C, b, p, 320.0, p_e, T_r)
+    if p > p_e:
+        assert q_in == 0.0 and q_out == orifice_flow(C, b, p, 320.0, p_e) > 0.0
+        assert dm_P == pytest.approx(-q_out, rel=1e-12)
+        assert dU_P == pytest.approx(-C_P * 320.0 * q_out, rel=1e-12)
+    else:
+        assert q_out == 0.0 and q_in == orifice_flow(C, b, p_e, T_r, p) > 0.0
+        assert dm_P == pytest.approx(q_in, rel=1e-12)
+        assert dU_P == pytest.approx(C_P * T_r * q_in, rel=1e-12)
+    assert dm_N == 0.0 and dU_N == 0.0
+    assert leak_between(C, b, 3e5, 300.0, 3e5, 300.0) == (0.0, 0.0)  # equal pressures: no flow
+
+
+def test_leak_blow_down_of_a_closed_chamber_matches_the_analytic_solution():
+    """Both chambers closed (valves shut), rigid (same state, carriage at rest), no heat exchange,
+    each leaking to the atmosphere through the same known orifice. While choked (p_exhaust/p <= b)
+    the isentropic blow-down is analytic: with k0 = gamma r C rho0 sqrt(T0 T_i) / V,
+        p(t) = p_i (1 + (gamma - 1)/(2 gamma) k0 t)^(-2 gamma/(gamma - 1)),  m = m_i (p/p_i)^(1/gamma).
+    The gas mass pV/(rT) also equals m_i plus the integral of the output qm_P. Subsonic, it ends
+    at the atmosphere's pressure."""
+    C, b, p_i = 2.4e-9, 0.3, 7e5  # a tenth of the valve's full opening
+    pl = _closed_symmetric_plant({"flow_scale": 0.0, "lambda_wall": 0.0, "p_P0": p_i, "p_N0": p_i,
+                                  "C_leak_P": C, "b_leak_P": b, "C_leak_N": C, "b_leak_N": b})
+    T_i, p_e = pl.x[IX_TP], pl.values["p_exhaust"]
+    V, _ = volumes(0.0, pl.values)
+    h = 1e-4
+    t, xs, outs = run(pl, 0.0, 0.0, 1.5, h=h)
+    assert np.all(xs[:, IX_Y] == 0.0)
+    p, T = xs[:, IX_PP], xs[:, IX_TP]
+    m = p * V / (R * T)
+    k0 = GAMMA * R * C * RHO0 * math.sqrt(T0 * T_i) / V
+    n = (GAMMA - 1.0) / (2.0 * GAMMA)
+    choked = p >= p_e / b
+    assert 0.1 < t[choked][-1] < 1.0  # a real choked phase, then a subsonic one
+    p_exact = p_i * (1.0 + n * k0 * t) ** (-1.0 / n)
+    np.testing.assert_allclose(p[choked], p_exact[choked], rtol=1e-7)
+    np.testing.assert_allclose(m[choked], m[0] * (p[choked] / p_i) ** (1.0 / GAMMA), rtol=1e-7)
+    qm = outs[:, OUTPUT_NAMES.index("qm_P")]
+    m_int = m[0] + np.concatenate([[0.0], np.cumsum(0.5 * (qm[1:] + qm[:-1]) * h)])
+    np.testing.assert_allclose(m, m_int, rtol=1e-5)
+    assert np.all(np.diff(p) <= 0.0) and p[-1] == pytest.approx(p_e, rel=0.02)
+
+
+def test_leak_between_the_chambers_conserves_mass_and_energy_in_motion():
+    """The piston-seal leak with the carriage free: the total gas mass is constant, and the gas's
+    internal energy changes only by the work on the piston, U_P + U_N + integral(F_pneumatic v dt)
+    = const (valves shut, no heat exchange)."""
+    pl = Plant({"flow_scale": 0.0, "lambda_wall": 0.0, "p_P0": 3.2e5, "p_N0": 2.8e5,
+                "C_leak_PN": 1e-9, "b_leak_PN": 0.3})
+    pl.x[IX_TP] = 330.0
+    h = 1e-4
+    t, xs, outs = run(pl, 0.0, 0.0, 0.5, h=h)
+    assert np.abs(xs[:, IX_Y]).max() > 5e-4  # the carriage moves
+    assert abs(xs[-1, IX_PP] - xs[-1, IX_PN]) < 0.1 * 0.4e5  # the leak equalises the pressures
+    U = np.array([sum(_energy_and_mass(pl, x)[0]) for x in xs])
+    m = np.array([sum(_energy_and_mass(pl, x)[1]) for x in xs])
+    np.testing.assert_allclose(m, m[0], rtol=1e-9)
+    P_work = outs[:, OUTPUT_NAMES.index("F_pneumatic")] * xs[:, IX_V]
+    W = np.concatenate([[0.0], np.cumsum(0.5 * (P_work[1:] + P_work[:-1]) * h)])
+    assert W[-1] != 0.0
+    np.testing.assert_allclose(U + W, U[0], rtol=1e-6)
+
+
+def test_a_large_leak_near_equal_pressures_stays_stable_and_accurate():
+    """A big piston-seal leak (40 times the valve's full opening) works through its laminar end
+    once the pressures are close: the sub-step count must see that stiffness. Against a tight
+    Radau reference on the same right-hand side."""
+    from scipy.integrate import solve_ivp
+
+    vals = {"C_leak_PN": 1e-6, "p_P0": 5.4e5, "p_N0": 5.2e5}
+    pl, ref = Plant(vals), Plant(vals)
+    lam_leak = (GAMMA * R * 293.15 * 2.0 / volumes(0.0, pl.values)[0] * 1e-6 * RHO0
+                * laminar_slope(0.3))
+    assert lam_leak * 1e-3 / 10 > 2.78  # 10 sub-steps per ms would be unstable
+    scale = np.array([10, 1e3, 10, 1e3, 1e5, 300, 1e5, 300, 1e-2, 1, 1e-5])
+    x = ref.x.copy()
+    for k in range(50):
+        pl.step(0.0, 0.0, H)
+        sol = solve_ivp(lambda t, x: ref.derivatives(x, 0.0, 0.0), (0.0, H), x, method="Radau",
+                        rtol=1e-10, atol=1e-12 * scale)
+        x = sol.y[:, -1]
+        assert abs(pl.x[IX_PP] - x[IX_PP]) < 1.0 and abs(pl.x[IX_PN] - x[IX_PN]) < 1.0
+    assert abs(pl.x[IX_PP] - pl.x[IX_PN]) < 100.0
+
+
+def test_valve_gain_loss_scales_the_spool_travel():
+    """valve_gain = 0.5: the spool follows the second-order law (eq. 22) to half the voltage."""
+    pl = Plant({"valve_gain_P": 0.5})
+    w, z = pl.values["omega_valve"], pl.values["zeta_valve"]
+    t, xs, _ = run(pl, 5.0, 0.0, 0.05)
+    wd = w * math.sqrt(1 - z * z)
+    expected = 2.5 * (1 - np.exp(-z * w * t) * (np.cos(wd * t) + z / math.sqrt(1 - z * z) * np.sin(wd * t)))
+    np.testing.assert_allclose(xs[:, IX_UP], expected, atol=1e-7)
+    np.testing.assert_array_equal(xs[:, IX_UN], 0.0)
+
+
+def test_stuck_spool_holds_its_opening_then_moves_again_from_rest():
+    pl = Plant()
+    run(pl, 5.0, -5.0, 0.004)  # halfway up, moving fast
+    assert pl.x[IX_WP] > 100.0
+    pl.tune("valve_stuck_P", 1.0)
+    u_stuck = pl.x[IX_UP]
+    t, xs, outs = run(pl, -10.0, -5.0, 0.05)  # the command reverses: the spool does not follow
+    assert np.all(xs[:, IX_UP] == u_stuck) and np.all(xs[1:, IX_WP] == 0.0)
+    assert xs[-1, IX_UN] == pytest.approx(-5.0, abs=0.05)  # the other valve is free
+    assert outs[-1, OUTPUT_NAMES.index("qm_P")] != 0.0  # gas flows through the stuck opening
+    pl.tune("valve_stuck_P", 0.0)
+    x0 = pl.x.copy()
+    pl.step(-10.0, -5.0, 1e-5)
+    w = pl.values["omega_valve"]
+    # released from rest: u_eff(t) = u0 + (u_cmd - u0)(1 - cos(w t)) + O(t^3)
+    dt = 1e-5
+    assert pl.x[IX_UP] - x0[IX_UP] == pytest.approx((-10.0 - u_stuck) * w * w * dt * dt / 2, rel=0.01)
+
+
+def test_external_load_force_shifts_the_static_equilibrium():
+    """F_load on the rod: at rest K y = S (p_P - p_N) + F_load, within the dry friction."""
+    F = 600.0
+    pl = Plant({"V_dead": 2e-3})
+    run(pl, 0.0, 0.0, 0.3)
+    y_before = pl.x[IX_Y]
+    pl.tune("F_load", F)
+    t, xs, outs = run(pl, 0.0, 0.0, 1.0)
+    K, F_s = pl.values["K_spring"], DEFAULTS["F_static"][0]
+    F_pn = outs[-1, OUTPUT_NAMES.index("F_pneumatic")]
+    assert abs(xs[-1, IX_V]) < 1e-4
+    assert abs(K * xs[-1, IX_Y] - (F_pn + F)) <= F_s + 1e-6
+    assert xs[-1, IX_Y] - y_before > 0.8 * F / K
+
+
+def test_tuned_mass_changes_the_acceleration_at_constant_velocity():
+    pl = Plant()
+    run(pl, 4.0, -4.0, 0.03)
+    x = pl.x.copy()
+    a_08 = pl.derivatives(x, 4.0, -4.0)[IX_V]
+    pl.tune("M", 1.6)
+    assert pl.derivatives(x, 4.0, -4.0)[IX_V] == pytest.approx(a_08 * 0.8 / 1.6, rel=1e-12)
+    v = pl.x[IX_V]
+    pl.step(4.0, -4.0, 1e-6)
+    assert pl.x[IX_V] == pytest.approx(v, abs=1e-4)  # no jump in velocity
+
+
+def test_supply_sag_lowers_the_pressure_of_an_open_chamber():
+    """Valve P fully open to the supply, N to the exhaust, carriage on its end stop: p_P follows
+    p_supply down when it sags (backflow into the supply line) and up again."""
+    pl = Plant({"K_spring": 0.0})
+    run(pl, 10.0, -10.0, 0.5)
+    assert pl.x[IX_PP] == pytest.approx(7e5, rel=2e-3)
+    pl.tune("p_supply", 6.5e5)
+    t, xs, outs = run(pl, 10.0, -10.0, 0.5)
+    assert outs[1, OUTPUT_NAMES.index("qm_P")] < 0.0  # first it flows back into the supply
+    assert xs[-1, IX_PP] == pytest.approx(6.5e5, rel=2e-3)
+    pl.tune("p_supply", 7e5)
+    run(pl, 10.0, -10.0, 0.5)
+    assert pl.x[IX_PP] == pytest.approx(7e5, rel=2e-3)
