@@ -175,9 +175,9 @@ def main() -> int:
     sys.path.insert(0, str(ROOT))
     from fmpy import extract
 
-    from plant_fmu.build import DEFAULT_FMU_PATH, ensure_fmu
+    from plant_fmu.build import ensure_fmu
 
-    fmu = args.fmu or ensure_fmu(ROOT / DEFAULT_FMU_PATH)
+    fmu = args.fmu or ensure_fmu(ROOT / "build" / "ElectroPneumaticPlant.fmu")
     with tempfile.TemporaryDirectory(prefix="bench_plant_") as td:
         td = Path(td)
         u = record_input(args.seconds)

@@ -13,6 +13,8 @@ import math
 import sys
 from pathlib import Path
 
+from plant_fmu.build import BuildError
+
 from .errors import CosimError, SimulationFault
 
 EPILOG = """\
@@ -157,6 +159,9 @@ def main(argv: list[str] | None = None) -> int:
     except CosimError as e:
         print(f"cosim: error: {e}", file=sys.stderr)
         return e.exit_code
+    except BuildError as e:
+        print(f"cosim: error: cannot build the plant FMU: {e}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("cosim: interrupted; results so far are kept and marked incomplete", file=sys.stderr)
         return 130
@@ -242,9 +247,9 @@ def cmd_check(args) -> int:
 
 
 def cmd_build_plant(args) -> int:
-    from plant_fmu.build import DEFAULT_FMU_PATH, build_fmu
+    from plant_fmu.build import build_fmu
 
-    out = Path(args.out) if args.out else DEFAULT_FMU_PATH
+    out = Path(args.out) if args.out else None
     path = build_fmu(out)
     print(f"built {path}")
     return 0
@@ -290,20 +295,8 @@ _COMMANDS = {"run": cmd_run, "validate": cmd_validate, "design": cmd_design, "in
              "sweep": cmd_sweep, "check": cmd_check}
 
 def entry() -> None:
-    """The console script: main(), then an immediate process exit once output is flushed.
-
-    Everything a command writes is closed and flushed before main() returns. Exiting with
-    os._exit skips the C libraries' exit-time destructors, where a heap corrupted by pythonfmu
-    0.7.0's wrapper (once a numba-compiled plant has run inside it) can abort an otherwise
-    successful run with "corrupted double-linked list" (docs/plant.md, known problems)."""
-    import os
-
-    rc = main()
-    try:
-        sys.stdout.flush()
-        sys.stderr.flush()
-    finally:
-        os._exit(rc)
+    """The console script."""
+    sys.exit(main())
 
 
 if __name__ == "__main__":

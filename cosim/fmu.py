@@ -25,11 +25,6 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
-# Load SciPy's LAPACK/OpenBLAS and gfortran runtime in the host, before any FMU: when they are
-# first loaded from inside a pythonfmu FMU's call (numba pulls them in), the process heap is
-# corrupted and the process aborts later, usually at exit ("corrupted double-linked list").
-# Seen with pythonfmu 0.7.0 + numba 0.68 + SciPy 1.17; tests/test_plant_fmu.py covers it.
-import scipy.linalg  # noqa: F401,E402  (imported for its side effect)
 
 from .errors import CosimError, SimulationFault
 

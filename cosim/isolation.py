@@ -17,7 +17,6 @@ come back with its reply, so ``read_outputs`` after ``do_step`` costs nothing.
 
 from __future__ import annotations
 
-import os
 import pickle
 import select
 import signal
@@ -240,4 +239,3 @@ def _worker(fd: int) -> None:
 if __name__ == "__main__":
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the master handles Ctrl-C and closes us
     _worker(int(sys.argv[1]))
-    os._exit(0)

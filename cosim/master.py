@@ -80,9 +80,9 @@ class OpenLoopSource:
 
 def plant_fmu_path(sc) -> Path:
     if sc.plant.fmu == "builtin":
-        from plant_fmu.build import DEFAULT_FMU_PATH, ensure_fmu
+        from plant_fmu.build import default_fmu_path, ensure_fmu
 
-        return Path(ensure_fmu(DEFAULT_FMU_PATH))
+        return Path(ensure_fmu(default_fmu_path()))
     p = Path(sc.plant.fmu)
     if not p.is_absolute():
         p = Path(getattr(sc, "_base_dir", Path("."))) / p

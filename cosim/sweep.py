@@ -762,11 +762,11 @@ def _plant_sha(t: RunTask, cache: dict) -> str | None:
 
     fmu = t.data.get("plant", {}).get("fmu", "builtin")
     if fmu == "builtin":
-        from plant_fmu.build import DEFAULT_FMU_PATH, ensure_fmu
+        from plant_fmu.build import default_fmu_path, ensure_fmu
 
-        path = Path(DEFAULT_FMU_PATH).resolve()
+        path = default_fmu_path().resolve()
         if path not in cache:
-            ensure_fmu(DEFAULT_FMU_PATH)  # once, here, rather than racing in every worker
+            ensure_fmu(default_fmu_path())  # once, here, rather than racing in every worker
     else:
         path = Path(fmu) if Path(fmu).is_absolute() else Path(t.base_dir) / fmu
     if path not in cache:

@@ -18,17 +18,3 @@ def probe_fmu(tmp_path_factory) -> Path:
     shutil.copy(HERE / "fmus" / "cosim_exchange_probe.py", src)
     path = FmuBuilder.build_FMU(src, dest=out)
     return Path(path)
-
-
-@pytest.fixture(autouse=True, scope="session")
-def isolated_cache(tmp_path_factory):
-    """Keep FMU extraction inside the session's temp folder, not in ~/.cache."""
-    import os
-
-    old = os.environ.get("COSIM_CACHE_DIR")
-    os.environ["COSIM_CACHE_DIR"] = str(tmp_path_factory.mktemp("cosim_cache"))
-    yield
-    if old is None:
-        os.environ.pop("COSIM_CACHE_DIR", None)
-    else:
-        os.environ["COSIM_CACHE_DIR"] = old

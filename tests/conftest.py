@@ -1,30 +1,25 @@
 """Test-session set-up shared by every test module.
 
-1. SciPy's LAPACK/OpenBLAS and gfortran runtime are loaded before any test loads a pythonfmu FMU,
-   as the master does (cosim/fmu.py).
-2. The session ends with an immediate process exit that carries pytest's own exit status, once the
-   summary is printed. pythonfmu 0.7.0's wrapper can leave the heap corrupted after a numba-compiled
-   plant ran inside it, and glibc then aborts in the C libraries' exit-time destructors
-   ("corrupted double-linked list"), turning a green run into exit code 134. The `cosim` command
-   does the same (cosim.cli.entry); docs/plant.md records the problem.
+Every test runs with its own cache and build folders (``COSIM_CACHE_DIR``, ``COSIM_BUILD_DIR``) in
+the session's temporary folder: FMU extraction, the plant's compiled kernel, the flow fit and the
+plant FMU built on demand never touch the user's ~/.cache or a build/ folder in the working tree.
+Child processes (``cosim`` commands, controller servers, sweep workers) inherit the variables.
 """
 
 import os
-import sys
 
 import pytest
-import scipy.linalg  # noqa: F401  (imported for its side effect)
-
-_EXIT = {}
 
 
-def pytest_sessionfinish(session, exitstatus):
-    _EXIT["status"] = int(exitstatus)
-
-
-@pytest.hookimpl(trylast=True)
-def pytest_unconfigure(config):
-    if "status" in _EXIT and not hasattr(config, "workerinput"):
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(_EXIT["status"])
+@pytest.fixture(autouse=True, scope="session")
+def isolated_cache(tmp_path_factory):
+    """COSIM_CACHE_DIR and COSIM_BUILD_DIR point into the session's temporary folder."""
+    saved = {k: os.environ.get(k) for k in ("COSIM_CACHE_DIR", "COSIM_BUILD_DIR")}
+    os.environ["COSIM_CACHE_DIR"] = str(tmp_path_factory.mktemp("cosim_cache"))
+    os.environ["COSIM_BUILD_DIR"] = str(tmp_path_factory.mktemp("cosim_build"))
+    yield
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v

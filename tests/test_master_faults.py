@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from _fixtures import isolated_cache, probe_fmu  # noqa: F401
+from _fixtures import probe_fmu  # noqa: F401
 from cosim.errors import SimulationFault
 from cosim.master import run_one
 from cosim.recording import CHUNK, read_timeseries

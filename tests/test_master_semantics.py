@@ -8,7 +8,7 @@ for k >= d, and 0 V before; y(t_k) = h * sum_{j<k} applied[j].
 import numpy as np
 import pytest
 
-from _fixtures import isolated_cache, probe_fmu  # noqa: F401
+from _fixtures import probe_fmu  # noqa: F401
 from cosim.master import run_one
 from cosim.recording import read_timeseries
 from cosim.scenario import parse_scenario

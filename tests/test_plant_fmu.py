@@ -280,8 +280,8 @@ def test_non_finite_input_fails_the_step_with_a_message(plant_md, plant_fmu_dir)
 
 
 def test_failed_instances_leave_the_process_healthy(plant_md, plant_fmu_dir):
-    """pythonfmu 0.7.0 double-releases its objects after a Python exception; the plant guards
-    against it. Fail several instances, collect garbage hard, then run a healthy one."""
+    """A failed initialisation releases what it took: fail several instances, collect garbage
+    hard, then run a healthy one beside an instance that stayed alive throughout."""
     import gc
 
     keep = Instance(plant_md, plant_fmu_dir, "keep").init()
@@ -302,3 +302,58 @@ def test_failed_instances_leave_the_process_healthy(plant_md, plant_fmu_dir):
     assert np.array_equal(ok.get(), ref.out)
     ok.free()
     keep.free()
+
+
+# --------------------------------------------------------------------------- tunable and fixed parameters
+
+def test_parameter_variability_follows_the_tunable_list(plant_md):
+    from plant_fmu.parameters import TUNABLE
+
+    for v in plant_md.modelVariables:
+        if v.causality == "parameter":
+            assert v.variability == ("tunable" if v.name in TUNABLE else "fixed"), v.name
+
+
+def test_a_fixed_parameter_cannot_be_set_while_stepping(plant_md, plant_fmu_dir):
+    from plant_fmu.parameters import TUNABLE
+
+    name = next(n for n in DEFAULTS if n not in TUNABLE)
+    inst = Instance(plant_md, plant_fmu_dir, "fixed").init()
+    inst.step(1.0, -1.0)
+    with pytest.raises(Exception):
+        inst.s.setReal([inst.vr[name]], [DEFAULTS[name][0] * 1.1])
+    assert any(f"parameter {name} is fixed" in m for _, m in inst.messages), inst.messages
+    inst.s.freeInstance()
+
+
+@pytest.fixture(scope="module")
+def mass_tunable_fmu(tmp_path_factory):
+    """A plant FMU built with M declared tunable (whatever parameters.TUNABLE says)."""
+    from plant_fmu import parameters as P
+
+    saved = P.TUNABLE
+    P.TUNABLE = frozenset(saved | {"M"})
+    try:
+        path = plant_build.build_fmu(tmp_path_factory.mktemp("tunable") / "ElectroPneumaticPlant.fmu")
+    finally:
+        P.TUNABLE = saved
+    return read_model_description(str(path)), extract(str(path), str(tmp_path_factory.mktemp("tunable_x")))
+
+
+def test_a_tunable_parameter_set_between_steps_acts_from_the_next_step(mass_tunable_fmu):
+    md, d = mass_tunable_fmu
+    inst = Instance(md, d, "tunable").init()
+    ref = Plant()
+    for k in range(100):
+        if k == 50:
+            inst.s.setReal([inst.vr["M"]], [1.8])
+            ref.prm[list(DEFAULTS).index("M")] = 1.8
+        inst.step(*_u(k))
+        ref.step(*_u(k), H)
+        assert np.array_equal(inst.get(), ref.out), k
+    assert inst.s.getReal([inst.vr["M"]]) == [1.8]
+    # a nonsensical value is refused with the reason, and the old value stays
+    with pytest.raises(Exception):
+        inst.s.setReal([inst.vr["M"]], [-1.0])
+    assert any("invalid parameter M = -1.0" in m for _, m in inst.messages), inst.messages
+    inst.s.freeInstance()

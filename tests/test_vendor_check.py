@@ -9,7 +9,6 @@ from pathlib import Path
 import pytest
 import yaml
 
-from _fixtures import isolated_cache  # noqa: F401
 from cosim.cli import main
 
 HERE = Path(__file__).parent

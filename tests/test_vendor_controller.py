@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 import yaml
 
-from _fixtures import isolated_cache  # noqa: F401
 from cosim.api import design_scenario, run_scenario
 from cosim.binding import MappingError
 from cosim.scenario import parse_scenario

@@ -14,7 +14,6 @@ from pathlib import Path
 
 import pytest
 
-from _fixtures import isolated_cache  # noqa: F401
 from cosim.api import run_scenario
 from cosim.errors import CosimError, SimulationFault
 from cosim.fmu import cache_root, check_archive, extract_fmu

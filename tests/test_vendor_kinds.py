@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from _fixtures import isolated_cache  # noqa: F401
 from cosim.api import run_scenario
 from cosim.scenario import parse_scenario
 

@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from _fixtures import isolated_cache  # noqa: F401
 from cosim.binding import CosimWarning, MappingError, PlantBinding
 from cosim.errors import CosimError
 from cosim.master import MEASUREMENTS, run_one, OpenLoopSource

@@ -1,0 +1,145 @@
+"""What the plant FMU declares: its modelDescription.xml and the C header of its wrapper.
+
+Both are generated from the same facts, so they cannot disagree: the inputs u_P and u_N, the
+outputs of ``integrator.OUTPUT_NAMES`` (with start values computed by the plant itself), and every
+parameter of ``parameters.DEFAULTS`` (``tunable`` when listed in ``parameters.TUNABLE``, else
+``fixed``). Value references: inputs from 0, then outputs, then parameters, in that order.
+"""
+from __future__ import annotations
+
+from xml.sax.saxutils import quoteattr
+
+from . import parameters as P
+from .integrator import N_OUT, N_PRM, N_STATES, OUTPUT_NAMES
+
+from .build import MODEL_NAME
+DESCRIPTION = ("Electropneumatic servo plant: two three-way servodistributors (eq. 22 + ISO 6358 flow "
+               "table), chambers P/N with heat exchange (eq. 23-24), carriage with springs, LuGre "
+               "friction and end stops (eq. 25)")
+VERSION = "0.2.0"
+
+INPUTS = {
+    "u_P": ("V", "servodistributor P voltage (saturated at +-u_max)"),
+    "u_N": ("V", "servodistributor N voltage (saturated at +-u_max)"),
+}
+
+OUTPUTS = {
+    "y": ("m", "carriage position, 0 at mid-stroke, > 0 grows chamber P"),
+    "v": ("m/s", "carriage velocity"),
+    "a": ("m/s2", "carriage acceleration"),
+    "p_P": ("Pa", "pressure in chamber P (absolute)"),
+    "p_N": ("Pa", "pressure in chamber N (absolute)"),
+    "T_P": ("K", "gas temperature in chamber P"),
+    "T_N": ("K", "gas temperature in chamber N"),
+    "F_pneumatic": ("N", "pneumatic force S*(p_P - p_N)"),
+    "F_friction": ("N", "total friction force on the carriage (LuGre + viscous), as subtracted in eq. 25: "
+                        "> 0 opposes motion towards +y"),
+    "qm_P": ("kg/s", "net mass flow into chamber P"),
+    "qm_N": ("kg/s", "net mass flow into chamber N"),
+    "u_eff_P": ("V", "spool position of servodistributor P, in volts"),
+    "u_eff_N": ("V", "spool position of servodistributor N, in volts"),
+}
+assert tuple(OUTPUTS) == OUTPUT_NAMES
+
+#: FMI unit definitions: name -> SI base-unit exponents
+UNITS = {
+    "m": dict(m=1), "m/s": dict(m=1, s=-1), "m/s2": dict(m=1, s=-2), "Pa": dict(kg=1, m=-1, s=-2),
+    "K": dict(K=1), "N": dict(kg=1, m=1, s=-2), "kg/s": dict(kg=1, s=-1), "V": dict(kg=1, m=2, s=-3, A=-1),
+    "kg": dict(kg=1), "N/m": dict(kg=1, s=-2), "N.s/m": dict(kg=1, s=-1), "N.s/m2": dict(kg=1, m=-1, s=-1),
+    "m2": dict(m=2), "m3": dict(m=3), "W/(m2.K)": dict(kg=1, s=-3, K=-1),
+    "J/(kg.K)": dict(m=2, s=-2, K=-1), "rad/s": dict(s=-1, rad=1), "1": dict(),
+}
+
+VR_INPUT0 = 0
+VR_OUTPUT0 = VR_INPUT0 + len(INPUTS)
+VR_PARAM0 = VR_OUTPUT0 + N_OUT
+
+
+def _num(v: float) -> str:
+    """A float written so that it reads back as the same double."""
+    return repr(float(v))
+
+
+def model_description(guid: str, output_start: list[float]) -> str:
+    """modelDescription.xml (FMI 2.0 co-simulation)."""
+    L = ['<?xml version="1.0" encoding="UTF-8"?>',
+         f'<fmiModelDescription fmiVersion="2.0" modelName="{MODEL_NAME}" guid="{guid}" '
+         f'description={quoteattr(DESCRIPTION)} author="pneumatic-cosim" version="{VERSION}" '
+         f'license="BSD-3-Clause" generationTool="pneumatic-cosim plant_fmu {VERSION}" '
+         f'variableNamingConvention="flat" numberOfEventIndicators="0">',
+         f'  <CoSimulation modelIdentifier="{MODEL_NAME}" needsExecutionTool="false" '
+         'canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" '
+         'maxOutputDerivativeOrder="0" canRunAsynchronuously="false" '
+         'canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" '
+         'canGetAndSetFMUstate="true" canSerializeFMUstate="true" providesDirectionalDerivative="false"/>',
+         '  <UnitDefinitions>']
+    for name, exps in UNITS.items():
+        attrs = "".join(f' {k}="{v}"' for k, v in exps.items())
+        L.append(f'    <Unit name={quoteattr(name)}><BaseUnit{attrs}/></Unit>')
+    L += ['  </UnitDefinitions>',
+          '  <LogCategories>',
+          '    <Category name="logStatusError" description="errors: a failed call, with its cause"/>',
+          '    <Category name="logStatusDiscard" description="a discarded step (non-finite input)"/>',
+          '  </LogCategories>',
+          '  <DefaultExperiment startTime="0.0" stopTime="1.0" stepSize="0.001"/>',
+          '  <ModelVariables>']
+    vr = 0
+    index = {}
+
+    def var(name, unit, desc, attrs, start):
+        nonlocal vr
+        index[name] = vr + 1
+        L.append(f'    <ScalarVariable name="{name}" valueReference="{vr}" description={quoteattr(desc)} {attrs}>')
+        L.append(f'      <Real unit={quoteattr(unit)} start="{_num(start)}"/>')
+        L.append('    </ScalarVariable>')
+        vr += 1
+
+    for name, (unit, desc) in INPUTS.items():
+        var(name, unit, desc, 'causality="input" variability="continuous"', 0.0)
+    for name, value in zip(OUTPUT_NAMES, output_start):
+        unit, desc = OUTPUTS[name]
+        var(name, unit, desc, 'causality="output" variability="continuous" initial="exact"', value)
+    for name, (value, unit, desc) in P.DEFAULTS.items():
+        variability = "tunable" if name in P.TUNABLE else "fixed"
+        var(name, unit, desc, f'causality="parameter" variability="{variability}"', value)
+    L += ['  </ModelVariables>', '  <ModelStructure>', '    <Outputs>']
+    L += [f'      <Unknown index="{index[n]}" dependencies=""/>' for n in OUTPUT_NAMES]
+    # the outputs are 'exact' at initialisation (start values), so there are no InitialUnknowns
+    L += ['    </Outputs>', '  </ModelStructure>', '</fmiModelDescription>', '']
+    return "\n".join(L)
+
+
+def _c_str(s: str) -> str:
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def model_header(guid: str, output_start: list[float], boot_module: str, bridge_file: str,
+                 python: dict) -> str:
+    """model.h for plant_fmu/fmi2/fmi2.c."""
+    def arr(ctype, name, items):
+        return f"static const {ctype} {name}[] = {{\n    " + ",\n    ".join(items) + "\n};"
+
+    names = list(P.DEFAULTS)
+    return "\n".join([
+        "/* Generated by plant_fmu/build.py from plant_fmu/parameters.py and integrator.py: do not edit. */",
+        f"#define MODEL_GUID {_c_str(guid)}",
+        f"#define EPPLANT_BOOT_MODULE {_c_str(boot_module)}",
+        f"#define EPPLANT_BRIDGE_FILE {_c_str(bridge_file)}",
+        f"#define EPPLANT_PY_VERSION {_c_str(python['version'])}",
+        f"#define EPPLANT_LIBPYTHON {_c_str(python['libpython'])}",
+        f"#define EPPLANT_PYTHON {_c_str(python['executable'])}",
+        f"#define N_STATES {N_STATES}",
+        f"#define N_PARAMS {P.N_PARAMS}",
+        f"#define N_PRM {N_PRM}",
+        f"#define N_OUT {N_OUT}",
+        f"#define N_IN {len(INPUTS)}",
+        f"#define VR_INPUT0 {VR_INPUT0}u",
+        f"#define VR_OUTPUT0 {VR_OUTPUT0}u",
+        f"#define VR_PARAM0 {VR_PARAM0}u",
+        arr("char *const", "PARAM_NAMES", [_c_str(n) for n in names]),
+        arr("double", "PARAM_DEFAULTS", [_num(P.DEFAULTS[n][0]) for n in names]),
+        arr("unsigned char", "PARAM_TUNABLE", ["1" if n in P.TUNABLE else "0" for n in names]),
+        arr("char *const", "OUTPUT_NAMES", [_c_str(n) for n in OUTPUT_NAMES]),
+        arr("double", "OUTPUT_START", [_num(v) for v in output_start]),
+        "",
+    ])
