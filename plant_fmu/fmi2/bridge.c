@@ -72,10 +72,20 @@ EXPORT void *epb_load(const char *resources, const char *boot_module, const long
     PyObject *sys_path = PySys_GetObject("path"); /* borrowed */
     PyObject *res = PyUnicode_FromString(resources);
     if (!res || !sys_path) goto fail;
+    /* resources/ is on sys.path only while the boot module is imported: importers may unpack the
+     * FMU into a new folder every time (fmpy's simulate_fmu does), and sys.path must not grow. */
     int have = PySequence_Contains(sys_path, res);
     if (have < 0) goto fail;
     if (!have && PyList_Insert(sys_path, 0, res) < 0) goto fail;
     boot = PyImport_ImportModule(boot_module);
+    if (!have) {
+        PyObject *et, *ev, *tb;
+        PyErr_Fetch(&et, &ev, &tb);
+        Py_ssize_t i = PySequence_Index(sys_path, res);
+        if (i >= 0) PySequence_DelItem(sys_path, i);
+        PyErr_Clear();
+        PyErr_Restore(et, ev, tb);
+    }
     if (!boot) goto fail;
     mod = PyObject_CallMethod(boot, "load", "(O)", res);
     if (!mod) goto fail;

@@ -29,21 +29,23 @@
 #include "model.h"
 
 /* ------------------------------------------------------------------------------------------- */
-/* The bridge: loaded once per process (per copy of this library), kept for the process's life.  */
+/* The bridge: opened when the first instance of this library is created, closed again when the
+ * last one is freed (importers that unpack the FMU into a new folder each time must not pile up
+ * copies of it). The Python module it loads stays imported: the next load is cheap. */
 
 typedef struct {
-    int loaded;
-    char error[1024];                /* why loading failed (reported to every later instance) */
+    void *handle;                    /* dlopen handle of the bridge library */
     epb_start_fn *start;
     epb_load_fn *load;
     epb_new_plant_fn *new_plant;
     epb_validate_fn *validate;
     epb_release_fn *release;
-    void *module;                    /* the FMU's Python module (a reference held for good) */
+    void *module;                    /* the FMU's Python module (a reference) */
     epb_kernel_fn *kernel;
 } Bridge;
 
 static Bridge bridge;
+static int n_instances;
 static pthread_mutex_t bridge_lock = PTHREAD_MUTEX_INITIALIZER;
 
 static const char *env_or(const char *name, const char *fallback)
@@ -88,42 +90,51 @@ static int ensure_libpython(char *err, size_t n)
     return 0;
 }
 
-static int load_bridge(const char *resources)
+static void close_bridge(void)
 {
-    char err[sizeof bridge.error] = "";
+    if (bridge.module) bridge.release(bridge.module);
+    if (bridge.handle) dlclose(bridge.handle);
+    memset(&bridge, 0, sizeof bridge);
+}
+
+/* Open the bridge and load the Python part; 0, or -1 with err. Called with bridge_lock held. */
+static int open_bridge(const char *resources, char *err, size_t n)
+{
     char path[4096];
-    if (ensure_libpython(err, sizeof err) != 0) goto fail;
+    if (ensure_libpython(err, n) != 0) return -1;
     if (own_dir(path, sizeof path - 32) != 0) {
-        snprintf(err, sizeof err, "cannot locate the FMU's binaries folder");
-        goto fail;
+        snprintf(err, n, "cannot locate the FMU's binaries folder");
+        return -1;
     }
     strcat(path, EPPLANT_BRIDGE_FILE);
-    void *h = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!h) {
-        snprintf(err, sizeof err, "cannot load the FMU's Python bridge %s: %s", path, dlerror());
-        goto fail;
+    bridge.handle = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!bridge.handle) {
+        snprintf(err, n, "cannot load the FMU's Python bridge %s: %s", path, dlerror());
+        return -1;
     }
-    bridge.start = (epb_start_fn *)dlsym(h, "epb_start");
-    bridge.load = (epb_load_fn *)dlsym(h, "epb_load");
-    bridge.new_plant = (epb_new_plant_fn *)dlsym(h, "epb_new_plant");
-    bridge.validate = (epb_validate_fn *)dlsym(h, "epb_validate");
-    bridge.release = (epb_release_fn *)dlsym(h, "epb_release");
+    bridge.start = (epb_start_fn *)dlsym(bridge.handle, "epb_start");
+    bridge.load = (epb_load_fn *)dlsym(bridge.handle, "epb_load");
+    bridge.new_plant = (epb_new_plant_fn *)dlsym(bridge.handle, "epb_new_plant");
+    bridge.validate = (epb_validate_fn *)dlsym(bridge.handle, "epb_validate");
+    bridge.release = (epb_release_fn *)dlsym(bridge.handle, "epb_release");
     if (!bridge.start || !bridge.load || !bridge.new_plant || !bridge.validate || !bridge.release) {
-        snprintf(err, sizeof err, "the FMU's Python bridge %s lacks an entry point", path);
-        goto fail;
+        snprintf(err, n, "the FMU's Python bridge %s lacks an entry point", path);
+        close_bridge();
+        return -1;
     }
-    if (bridge.start(env_or("EPPLANT_PYTHON", EPPLANT_PYTHON), err, sizeof err) != 0) goto fail;
+    if (bridge.start(env_or("EPPLANT_PYTHON", EPPLANT_PYTHON), err, n) != 0) {
+        close_bridge();
+        return -1;
+    }
     static const long layout[4] = {N_STATES, N_PARAMS, N_PRM, N_OUT};
     void *kernel = NULL;
-    bridge.module = bridge.load(resources, EPPLANT_BOOT_MODULE, layout, &kernel, err, sizeof err);
-    if (!bridge.module) goto fail;
+    bridge.module = bridge.load(resources, EPPLANT_BOOT_MODULE, layout, &kernel, err, n);
+    if (!bridge.module) {
+        close_bridge();
+        return -1;
+    }
     bridge.kernel = (epb_kernel_fn *)kernel;
-    bridge.loaded = 1;
     return 0;
-fail:
-    memcpy(bridge.error, err, sizeof err);
-    bridge.loaded = -1;
-    return -1;
 }
 
 /* ------------------------------------------------------------------------------------------- */
@@ -277,14 +288,17 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                   fmuResourceLocation ? fmuResourceLocation : "(null)");
         return NULL;
     }
+    char err[1024] = "";
     pthread_mutex_lock(&bridge_lock);
-    if (!bridge.loaded) load_bridge(resources);
+    int ok = n_instances > 0 || open_bridge(resources, err, sizeof err) == 0;
+    Instance *c = ok ? calloc(1, sizeof *c) : NULL;
+    if (c) n_instances++;
+    else if (ok && n_instances == 0) close_bridge();
     pthread_mutex_unlock(&bridge_lock);
-    if (bridge.loaded < 0) {
-        LOG_ERROR(&probe, "fmi2Instantiate: %s", bridge.error);
+    if (!ok) {
+        LOG_ERROR(&probe, "fmi2Instantiate: %s", err);
         return NULL;
     }
-    Instance *c = calloc(1, sizeof *c);
     if (!c) return NULL;
     c->logger = probe.logger;
     c->env = probe.env;
@@ -302,6 +316,9 @@ void fmi2FreeInstance(fmi2Component comp)
     drop_plant(c);
     free(c->name);
     free(c);
+    pthread_mutex_lock(&bridge_lock);
+    if (--n_instances == 0) close_bridge();
+    pthread_mutex_unlock(&bridge_lock);
 }
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }

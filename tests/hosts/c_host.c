@@ -6,7 +6,9 @@
  * dlopen binaries/linux64/<id>.so, then CYCLES times: instantiate, initialise, N_STEPS doSteps of
  * 1 ms with u_P = -u_N = 6 sin(2 pi 4 t) + (t > 0.1 ? 3 : 0), print y and p_P at the end (as C99
  * hex floats, exact), free. Value references are those of the plant's modelDescription
- * (u_P 0, u_N 1, y 2, p_P 5). Exits 0 when every call succeeded. Built by tests/test_fmu_hosts.py.
+ * (u_P 0, u_N 1, y 2, p_P 5). With more than 10 cycles, a last line "rss_kB A B" gives the resident
+ * memory after cycle 10 and after the last one. Exits 0 when every call succeeded. Built by
+ * tests/test_fmu_hosts.py and bench/stress_fmu.py.
  */
 #include <dlfcn.h>
 #include <math.h>
@@ -14,8 +16,20 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "fmi2Functions.h"
+
+static long rss_kB(void)
+{
+    long pages = 0, resident = 0;
+    FILE *f = fopen("/proc/self/statm", "r");
+    if (f) {
+        if (fscanf(f, "%ld %ld", &pages, &resident) != 2) resident = 0;
+        fclose(f);
+    }
+    return resident * (sysconf(_SC_PAGESIZE) / 1024);
+}
 
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
                    fmi2String category, fmi2String message, ...)
@@ -53,6 +67,7 @@ int main(int argc, char **argv)
     LOAD(fmi2Terminate) LOAD(fmi2FreeInstance)
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
     const fmi2ValueReference vr_u[2] = {0, 1}, vr_out[2] = {2, 5};
+    long rss10 = 0;
     for (int c = 0; c < cycles; c++) {
         fmi2Component comp = fmi2Instantiate("plant", fmi2CoSimulation, guid, resources, &cb,
                                              fmi2False, fmi2True);
@@ -69,10 +84,12 @@ int main(int argc, char **argv)
             t = (k + 1) * h;
         }
         CHECK(fmi2GetReal(comp, vr_out, 2, out));
-        printf("%d %a %a\n", c, out[0], out[1]);
+        if (c < 3 || c == cycles - 1) printf("%d %a %a\n", c, out[0], out[1]);
         CHECK(fmi2Terminate(comp));
         fmi2FreeInstance(comp);
+        if (c == 9) rss10 = rss_kB();
     }
+    if (cycles > 10) printf("rss_kB %ld %ld\n", rss10, rss_kB());
     dlclose(lib);
     return 0;
 }

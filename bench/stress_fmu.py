@@ -1,0 +1,257 @@
+"""Stress benchmark of the plant FMU as a citizen of any host: many lives in one process.
+
+    .venv/bin/python bench/stress_fmu.py [--fmu PATH] [--cycles 1000] [--steps 50] [--processes 3]
+    .venv/bin/python bench/stress_fmu.py --scripts 20        # the plain fmpy script, 20 fresh processes
+    .venv/bin/python bench/stress_fmu.py --valgrind          # memcheck on a short case (slow: minutes)
+
+Prints figures; it is not a test (tests/test_fmu_hosts.py holds the assertions).
+
+1. Cycles: each of --processes fresh Python processes runs --cycles times, through fmpy's low-level
+   API: instantiate, initialise, --steps doSteps of 1 ms, terminate, free (which also unloads the
+   FMU's library). Reported: exit codes (an abort is a signal), time per cycle, and the process's
+   resident memory (RSS) growth from cycle 10 to the last (target: <= 1 MB over 1,000 cycles).
+2. --scripts N: the plain user script of issue 10 (two `simulate_fmu` calls of 0.2 s) in N fresh
+   processes: how many exit 0 with nothing on stderr.
+3. --valgrind: the C importer (tests/hosts/c_host.c) running 2 cycles of 20 steps under valgrind's
+   memcheck with PYTHONMALLOC=malloc; invalid reads, writes and frees are counted per library, and
+   those whose stack passes through the FMU's own code (ElectroPneumaticPlant.so, epplant_bridge.so)
+   are shown. glibc's dynamic loader reports a few of its own (optimised string compares), which
+   are benign.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CYCLES = r"""
+import json, math, os, sys, time
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+fmu, cycles, steps = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+inputs, output = json.loads(sys.argv[4])
+md = read_model_description(fmu)
+d = extract(fmu)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+vr_in = [vr[n] for n in inputs]
+page = os.sysconf("SC_PAGE_SIZE")
+def rss():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * page
+marks = {}
+t0 = time.perf_counter()
+for c in range(cycles):
+    s = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName=f"c{c}")
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    for k in range(steps):
+        u = 6.0 * math.sin(2 * math.pi * 4 * k * 1e-3)
+        s.setReal(vr_in, [u, -u][:len(vr_in)])
+        s.doStep(k * 1e-3, 1e-3)
+    y = s.getReal([vr[output]])[0]
+    s.terminate()
+    s.freeInstance()
+    if c in (0, 9) or c == cycles - 1:
+        marks[c] = rss()
+    if c == 9:
+        t10 = time.perf_counter()
+wall = time.perf_counter() - t0
+per = (time.perf_counter() - t10) / max(1, cycles - 10) if cycles > 10 else wall / cycles
+print(json.dumps({"rss": marks, "per_cycle_s": per, "first10_s": t10 - t0 if cycles > 10 else wall,
+                  "final_y": y}), flush=True)
+"""
+
+SCRIPT = r"""
+import sys
+from fmpy import simulate_fmu
+for i in range(2):
+    simulate_fmu(sys.argv[1], stop_time=0.2, output_interval=1e-3)
+"""
+
+OURS = ("ElectroPneumaticPlant.so", "epplant_bridge.so", "fmi2.c", "bridge.c")
+
+
+def _fmu(args) -> str:
+    if args.fmu:
+        return str(args.fmu)
+    sys.path.insert(0, str(ROOT))
+    from plant_fmu.build import ensure_fmu
+
+    return str(ensure_fmu().resolve())
+
+
+def _signal_name(rc: int) -> str:
+    import signal
+
+    if rc >= 0:
+        return f"exit {rc}"
+    try:
+        return f"killed by {signal.Signals(-rc).name}"
+    except ValueError:
+        return f"killed by signal {-rc}"
+
+
+def _control_fmu(td: Path) -> str:
+    """The tests' first-order C FMU (no Python inside): what fmpy itself costs per cycle."""
+    sys.path.insert(0, str(ROOT / "tests" / "fmus"))
+    from build_c import build_c_fmu
+
+    return str(build_c_fmu("first_order", td))
+
+
+def _cycles_fmpy(fmu: str, n: int, steps: int, io) -> tuple[str, dict | None, float]:
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-c", CYCLES, fmu, str(n), str(steps), json.dumps(io)],
+                       capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    status = _signal_name(r.returncode) + ("" if not r.stderr.strip() else f", stderr {r.stderr.strip()[-200:]!r}")
+    line = next((ln for ln in r.stdout.splitlines() if ln.startswith("{")), None)
+    return status, (json.loads(line) if line else None), wall
+
+
+def _c_host(fmu: str, n: int, steps: int, td: Path) -> str:
+    from fmpy import extract, read_model_description
+
+    exe = _build_c_host(td)
+    md = read_model_description(fmu)
+    d = extract(fmu, str(td / "x"))
+    t0 = time.perf_counter()
+    r = subprocess.run([str(exe), d, md.coSimulation.modelIdentifier, md.guid, str(steps), str(n)],
+                       capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    rss = next((ln.split()[1:] for ln in r.stdout.splitlines() if ln.startswith("rss_kB")), None)
+    growth = f"RSS {int(rss[0]) / 1024:.1f} MB after 10 cycles, growth {(int(rss[1]) - int(rss[0])) / 1024:+.3f} MB " \
+             f"over the last {n - 10}" if rss else "no RSS figures"
+    return (f"{_signal_name(r.returncode)}, stderr {'empty' if not r.stderr.strip() else repr(r.stderr[-200:])}; "
+            f"{growth}; {wall / n * 1e3:.2f} ms per cycle (whole process {wall:.1f} s)")
+
+
+def cycles(fmu: str, n: int, steps: int, processes: int) -> None:
+    print(f"{n} cycles per process (instantiate, initialise, {steps} doSteps of 1 ms, terminate, free) of {fmu}")
+    print("through fmpy's FMU2Slave (which loads and unloads the FMU's library in every cycle):")
+    aborts = 0
+    with tempfile.TemporaryDirectory(prefix="stress_") as td:
+        td = Path(td)
+        control = _control_fmu(td / "control")
+        for label, path, io in [("plant", fmu, (["u_P", "u_N"], "y")), ("control: first-order C FMU", control, (["u"], "x"))]:
+            for p in range(processes if label == "plant" else 1):
+                status, d, wall = _cycles_fmpy(path, n, steps, io)
+                if label == "plant" and not status.startswith("exit 0") or "stderr" in status:
+                    aborts += label == "plant"
+                if d is None:
+                    print(f"  {label}, process {p}: {status} before reporting")
+                    continue
+                rss = {int(k): v for k, v in d["rss"].items()}
+                growth = (rss[n - 1] - rss[9]) / 2**20 if n > 10 else float("nan")
+                print(f"  {label}, process {p}: {status}; {d['per_cycle_s'] * 1e3:.2f} ms per cycle "
+                      f"(first 10: {d['first10_s']:.2f} s); RSS {rss[9] / 2**20:.1f} MB after 10 cycles, "
+                      f"growth {growth:+.3f} MB over the last {n - 10}; whole process {wall:.1f} s")
+        print(f"aborts or stderr output (plant): {aborts} of {processes} processes")
+        print("through a C importer with no Python of its own (tests/hosts/c_host.c; the library stays loaded):")
+        print("  plant: " + _c_host(fmu, n, steps, td))
+
+
+def scripts(fmu: str, n: int) -> None:
+    bad = 0
+    t0 = time.perf_counter()
+    for i in range(n):
+        r = subprocess.run([sys.executable, "-c", SCRIPT, fmu], capture_output=True, text=True)
+        if r.returncode != 0 or r.stderr.strip():
+            bad += 1
+            print(f"  run {i}: {_signal_name(r.returncode)}; stderr: {r.stderr.strip()[-200:]}")
+    print(f"plain fmpy script (2 x simulate_fmu, 0.2 s): {n - bad} of {n} fresh processes exited 0 with "
+          f"empty stderr ({(time.perf_counter() - t0) / n:.2f} s per process)")
+
+
+def _build_c_host(td: Path) -> Path:
+    import fmpy
+
+    exe = td / "c_host"
+    cc = subprocess.run(["gcc", "-std=gnu99", "-O2", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
+                         str(ROOT / "tests" / "hosts" / "c_host.c"), "-o", str(exe), "-ldl", "-lm"],
+                        capture_output=True, text=True)
+    if cc.returncode != 0:
+        raise SystemExit(f"c_host did not build: {cc.stderr[-300:]}")
+    return exe
+
+
+def valgrind(fmu: str) -> int:
+    """memcheck on the C importer running the FMU: 2 cycles of 20 steps."""
+    from fmpy import extract, read_model_description
+
+    vg = shutil.which("valgrind")
+    if not vg:
+        print("valgrind is not installed: nothing to do")
+        return 0
+    with tempfile.TemporaryDirectory(prefix="stress_vg_") as td:
+        td = Path(td)
+        exe = _build_c_host(td)
+        md = read_model_description(fmu)
+        d = extract(fmu, str(td / "x"))
+        log = td / "vg.log"
+        env = dict(os.environ, PYTHONMALLOC="malloc")
+        cmd = [vg, "--tool=memcheck", "--undef-value-errors=no", "--num-callers=40", f"--log-file={log}",
+               str(exe), d, md.coSimulation.modelIdentifier, md.guid, "20", "2"]
+        print("running the C importer under valgrind's memcheck, PYTHONMALLOC=malloc, 2 cycles x 20 steps "
+              "(this takes minutes)")
+        t0 = time.perf_counter()
+        r = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        text = log.read_text()
+    blocks = re.split(r"\n==\d+== \n", text)
+    counts: dict[str, int] = {}
+    ours = []
+    for b in blocks:
+        m = re.search(r"== (Invalid (?:read|write|free)[^\n]*)", b)
+        if not m:
+            continue
+        frames = re.findall(r"(?:at|by) 0x[0-9A-F]+: .*?\((?:in )?([^):]+)", b)
+        lib = Path(frames[0]).name if frames else "?"
+        counts[lib] = counts.get(lib, 0) + 1
+        if any(o in b for o in OURS):
+            ours.append(b.strip())
+    total = sum(counts.values())
+    summary = re.findall(r"ERROR SUMMARY: .*", text)
+    print(f"valgrind finished in {time.perf_counter() - t0:.0f} s; the importer: {_signal_name(r.returncode)}")
+    print(f"invalid reads, writes and frees: {total} in all; with the FMU's own code on the stack: {len(ours)}")
+    for lib, n in sorted(counts.items(), key=lambda kv: -kv[1]):
+        print(f"  {n:4d}  first frame in {lib}")
+    if summary:
+        print("  valgrind's " + summary[-1].strip())
+    for b in ours[:5]:
+        print(b)
+    return 1 if ours or r.returncode != 0 else 0
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    ap.add_argument("--fmu", type=Path, help="the FMU (default: build the project's plant FMU if stale)")
+    ap.add_argument("--cycles", type=int, default=1000)
+    ap.add_argument("--steps", type=int, default=50, help="doSteps per cycle")
+    ap.add_argument("--processes", type=int, default=3, help="fresh processes running the cycles")
+    ap.add_argument("--scripts", type=int, default=0, metavar="N", help="also run the plain fmpy script N times")
+    ap.add_argument("--valgrind", action="store_true", help="only the valgrind case")
+    args = ap.parse_args()
+    fmu = _fmu(args)
+    if args.valgrind:
+        return valgrind(fmu)
+    cycles(fmu, args.cycles, args.steps, args.processes)
+    if args.scripts:
+        scripts(fmu, args.scripts)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
