@@ -1,6 +1,6 @@
 """Fixtures for the master's tests (imported by the test modules that need them)."""
 
-import shutil
+import sys
 from pathlib import Path
 
 import pytest
@@ -10,14 +10,14 @@ HERE = Path(__file__).parent
 
 @pytest.fixture(scope="session")
 def probe_fmu(tmp_path_factory) -> Path:
-    """The exchange-semantics probe FMU (tests/fmus/cosim_exchange_probe.py), built with pythonfmu."""
-    from pythonfmu.builder import FmuBuilder
+    """The exchange-semantics probe FMU (tests/fmus/c/cosim_exchange_probe), a C FMU built with gcc.
 
-    out = tmp_path_factory.mktemp("probe_fmu")
-    src = out / "cosim_exchange_probe.py"
-    shutil.copy(HERE / "fmus" / "cosim_exchange_probe.py", src)
-    path = FmuBuilder.build_FMU(src, dest=out)
-    return Path(path)
+    y(t+h) = y(t) + h (u_P + drift); drift and p_level are tunable parameters, y0 a fixed one;
+    fail_at, nan_at, negp_at make it misbehave on purpose (tests/fmus/c/README.md)."""
+    sys.path.insert(0, str(HERE / "fmus"))
+    from build_c import build_c_fmu
+
+    return build_c_fmu("cosim_exchange_probe", tmp_path_factory.mktemp("probe_fmu"))
 
 
 @pytest.fixture(autouse=True, scope="session")

@@ -75,3 +75,40 @@ def test_run_is_deterministic(probe_fmu, tmp_path):
     a = (tmp_path / "a" / "probe" / "idx" / "timeseries.csv").read_bytes()
     b = (tmp_path / "b" / "probe" / "idx" / "timeseries.csv").read_bytes()
     assert a == b
+
+
+def test_probe_is_a_valid_fmu_with_tunable_and_fixed_parameters(probe_fmu):
+    """The probe (a C FMU) passes fmpy's validation; a tunable parameter can be set between steps and
+    acts on the next step only, a fixed one is refused once initialised."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+    from fmpy.validation import validate_fmu
+
+    assert validate_fmu(str(probe_fmu)) == []
+    md = read_model_description(str(probe_fmu))
+    var = {v.name: v for v in md.modelVariables}
+    assert var["drift"].variability == "tunable" and var["p_level"].variability == "tunable"
+    assert var["y0"].variability == "fixed"
+    d = extract(str(probe_fmu))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier)
+    log = []
+    cb = fmi2CallbackFunctions()  # our own logger: the probe formats its messages itself
+    cb.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: log.append(msg.decode()))
+    fmu.instantiate(callbacks=cb)
+    fmu.setReal([var["y0"].valueReference], [0.5])
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    vr = [var[n].valueReference for n in ("y", "p_P")]
+    fmu.setReal([var["u_P"].valueReference], [2.0])
+    fmu.doStep(0.0, 0.25)
+    assert fmu.getReal(vr) == [0.5 + 0.25 * 2.0, 1e5]
+    fmu.setReal([var["drift"].valueReference, var["p_level"].valueReference], [-1.0, 3e5])
+    assert fmu.getReal(vr) == [1.0, 1e5]  # nothing moves before the next step
+    fmu.doStep(0.25, 0.25)
+    assert fmu.getReal(vr) == [1.0 + 0.25 * (2.0 - 1.0), 3e5]
+    with pytest.raises(Exception):
+        fmu.setReal([var["y0"].valueReference], [0.0])
+    assert log == ["fmi2SetReal: variable y0 cannot be set now"]
+    fmu.terminate()
+    fmu.freeInstance()

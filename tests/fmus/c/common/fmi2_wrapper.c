@@ -173,6 +173,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
         k = MODEL_KIND[vr[i]];
         if (k == 'i') { INST->r[vr[i]] = value[i]; continue; }
         if (k == 'p' && INST->phase != PHASE_RUN) { INST->r[vr[i]] = value[i]; continue; }
+        if (k == 't') { INST->r[vr[i]] = value[i]; continue; }   /* tunable: between steps too */
         model_log(INST, 1, "fmi2SetReal: variable %s cannot be set now", MODEL_NAMES[vr[i]]);
         return fmi2Error;
     }

@@ -202,6 +202,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
         k = MODEL_KIND[vr[i]];
         if (k == 'i') { INST->r[vr[i]] = values[i]; continue; }
         if (k == 'p' && INST->phase != PHASE_RUN) { INST->r[vr[i]] = values[i]; continue; }
+        if (k == 't') { INST->r[vr[i]] = values[i]; continue; }   /* tunable: between steps too */
         model_log(INST, 1, "fmi3SetFloat64: variable %s cannot be set now", MODEL_NAMES[vr[i]]);
         return fmi3Error;
     }
