@@ -94,7 +94,8 @@ def main() -> int:
               f"setup {man['setup_time_s']:.2f} s")
         print(f"    per step (mean, us): plant FMI {br['plant_fmi']:.1f} | controller round trip "
               f"{br['controller_round_trip']:.1f} (controller compute {compute:.1f}) | recording "
-              f"{br['recording']:.1f} | checks {br['checks_and_copies']:.1f}")
+              f"{br['recording']:.1f} (+ blocks written in the loop {br.get('recording_writes', 0.0):.1f}) | "
+              f"checks {br['checks_and_copies']:.1f}")
         print(f"    monolithic loop, same plant and controller code, no FMI, no socket: "
               f"{mono * 1e3:.0f} ms per simulated second; co-simulation / monolithic = {loop / mono:.2f} "
               f"(target <= 2)")

@@ -149,10 +149,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return _COMMANDS[args.command](args)
     except SimulationFault as e:
-        print(f"cosim: error: {e}", file=sys.stderr)
         res = getattr(e, "result", None)
-        if res is not None:
-            print(f"cosim: partial results kept in {res.directory} (marked incomplete)", file=sys.stderr)
+        kept = f"; partial results kept in {res.directory} (marked incomplete)" if res is not None else ""
+        print(f"cosim: error: {e}{kept}", file=sys.stderr)  # one line
         return 3
     except CosimError as e:
         print(f"cosim: error: {e}", file=sys.stderr)

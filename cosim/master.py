@@ -15,7 +15,6 @@ tests/test_master_semantics.py checks it on a test FMU whose answer is known by 
 
 from __future__ import annotations
 
-import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -23,17 +22,15 @@ from pathlib import Path
 
 import numpy as np
 
+from controller.link import ControllerError
+
+from .algorithm import PROFILE_KEYS, Exchange, Progress, Stages, controller_check, run_steps
 from .errors import CosimError, SimulationFault
-from .recording import TimeseriesWriter, read_timeseries, sanitize, utc_now, versions, write_json_atomic
+from .observers import PHYSICAL_RANGE, ProgressBar, RangeCheck  # noqa: F401  (PHYSICAL_RANGE re-exported)
+from .recording import Recorder, sanitize, utc_now, versions, write_json_atomic
 from .units import parse_unit
 
 MEASUREMENTS = ["y", "v", "a", "p_P", "p_N", "T_P", "T_N"]
-
-# Physical range of each canonical output; a value outside (lo, hi), NaN or inf stops the run.
-PHYSICAL_RANGE = {
-    "y": (-1.0, 1.0), "v": (-100.0, 100.0), "a": (-1e7, 1e7),
-    "p_P": (0.0, 1e8), "p_N": (0.0, 1e8), "T_P": (0.0, 5000.0), "T_N": (0.0, 5000.0),
-}
 
 
 @dataclass
@@ -123,25 +120,28 @@ def plant_y0(sc) -> float:
 
 
 def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: bool = True) -> RunResult:
-    """Run the scenario ``sc`` with one controller; write results under out_root/<scenario>/<run>."""
+    """Run the scenario ``sc`` with one controller; write results under out_root/<scenario>/<run>.
+
+    Sets up the plant, the controller, the observers and the manipulators, runs the stepping
+    algorithm (cosim/algorithm.py), then writes the manifest, the metrics and the figures, on every
+    path: a run stopped by a fault or Ctrl-C keeps what it recorded, marked incomplete."""
     from controller.trajectory import trajectory_from_spec
 
     traj = trajectory_from_spec(sc.reference)
     closed_loop = run_name != (sc.open_loop.name if sc.open_loop else None)
     plant = open_plant(sc, MEASUREMENTS if closed_loop else [])
     slave = plant.slave
-    out_names = plant.output_names
     out_dir = Path(out_root) / sc.name / run_name
     t0, t_stop, h = sc.time.start, sc.time.stop, sc.time.step
     N = int(round((t_stop - t0) / h))
-    delay = sc.controller_delay_steps
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         plant.close()
         raise CosimError(f"--out: cannot create the results folder {out_dir}: {e.strerror}") from None
     ctrl = None
-    writer = None
+    rec = None
+    closers = []
     wall0 = time.perf_counter()
     manifest = {
         "scenario": sc.name, "run": run_name, "scenario_file": getattr(sc, "_source", None),
@@ -152,159 +152,78 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
                 "worker_pid": getattr(slave, "pid", None),
                 "capabilities": getattr(plant, "capabilities", None), "notes": list(getattr(plant, "notes", []))},
         "step_size_s": h, "start_time_s": t0, "stop_time_s": t_stop,
-        "controller_delay_steps": delay, "master_pid": os.getpid(), "controller_pid": None,
+        "controller_delay_steps": sc.controller_delay_steps, "master_pid": os.getpid(), "controller_pid": None,
         "started_utc": utc_now(), "versions": versions(), "complete": False, "error": None,
     }
-    steps_done = 0
-    prof = np.zeros(4)  # seconds in: plant (get+set+doStep), controller round trip, recording, checks
+    prog = Progress()
     error = None
     interrupted = False
     try:
         np.random.seed(sc.seed)
         plant.start(t0, t_stop, h)
-        outputs = plant.outputs
-        inputs = plant.inputs
         ctrl = make_controller()
         manifest["controller_pid"] = ctrl.pid
-        meas_idx = np.array([out_names.index(n) for n in MEASUREMENTS]) if closed_loop else None
-        meas = np.zeros(len(MEASUREMENTS))
-        lo = np.array([PHYSICAL_RANGE.get(n, (-math.inf, math.inf))[0] for n in out_names])
-        hi = np.array([PHYSICAL_RANGE.get(n, (-math.inf, math.inf))[1] for n in out_names])
-        extra = [n for n in ctrl.output_names if n not in ("u_P", "u_N")]
-        extra_idx = [i for i, n in enumerate(ctrl.output_names) if n not in ("u_P", "u_N")]
-        ctrl_names = list(ctrl.output_names)
-        columns = ["time", "y_d", "e"] + out_names + ["u_P", "u_N"] + \
-            [n if n not in out_names + ["y_d", "e"] else f"ctrl_{n}" for n in extra]
+        ex, take_meas = _exchange(plant, ctrl, closed_loop)
         for stale in ("timeseries.csv", "metrics.json", "timeseries.mat"):
             (out_dir / stale).unlink(missing_ok=True)
-        writer = TimeseriesWriter(out_dir / "timeseries.csv", columns)
+        rec = Recorder(out_dir / "timeseries.csv", ex.output_names, ex.controller_names, t0, h, N,
+                       sc.record.every, reference=lambda t: traj.eval(t)[0])
+        stages = Stages(output_observers=[RangeCheck(ex.output_names)],
+                        command=[Delay(sc.controller_delay_steps)], exchange_observers=[rec.apply])
+        if progress:
+            bar = ProgressBar(N, sc.name, run_name)
+            closers.append(bar.close)
+            stages.exchange_observers.append(bar)
+        stages.exchange_observers = [_as_stage(o) for o in stages.exchange_observers]
         write_json_atomic(out_dir / "manifest.json", sanitize(manifest))
-        n_out = len(out_names)
-        iy = out_names.index("y") if "y" in out_names else None
-        iyd = ctrl_names.index("y_d") if "y_d" in ctrl_names else None  # the controller's own y_d(t_k)
-        above = np.zeros(len(out_names), dtype=bool)
-        below = np.zeros(len(out_names), dtype=bool)
-        history = np.zeros((delay + 1, 2))  # ring of commanded inputs for the delay
-        bar = _progress(N, sc.name, run_name) if progress else None
-        perf = time.perf_counter
-        every = sc.record.every
-        loop0 = perf()
-        manifest["setup_time_s"] = loop0 - wall0
-        for k in range(N + 1):
-            t = t0 + k * h
-            ta = perf()
-            plant.read_outputs()
-            tb = perf()
-            np.greater(outputs, lo, out=above)  # NaN compares false: caught here too
-            np.less(outputs, hi, out=below)
-            np.logical_and(above, below, out=above)
-            if not above.all():
-                raise _range_fault(out_names, outputs, lo, hi, t)
-            if closed_loop:
-                np.take(outputs, meas_idx, out=meas)
-            tc = perf()
-            res = ctrl.step(t, meas)
-            td = perf()
-            if not math.isfinite(float(np.add.reduce(res))):  # a NaN or inf anywhere makes the sum so
-                bad = ctrl_names[int(np.nonzero(~np.isfinite(res))[0][0])]
-                raise SimulationFault(f"controller {run_name}: output {bad} is {res[ctrl_names.index(bad)]} "
-                                      f"at t={t:.6g} s", component=run_name, time=t)
-            slot = k % (delay + 1)
-            history[slot, 0] = res[0]
-            history[slot, 1] = res[1]
-            if k >= delay:
-                applied = history[(k - delay) % (delay + 1)]
-                inputs[0] = applied[0]
-                inputs[1] = applied[1]
-            else:
-                inputs[0] = inputs[1] = 0.0
-            te = perf()
-            plant.write_inputs()
-            tf = perf()
-            if k % every == 0 or k == N:
-                row = writer.next_row()
-                y_d = res[iyd] if iyd is not None else traj.eval(t)[0]
-                row[0] = t
-                row[1] = y_d
-                row[2] = (outputs[iy] - y_d) if iy is not None else math.nan
-                row[3:3 + n_out] = outputs
-                row[3 + n_out] = inputs[0]
-                row[4 + n_out] = inputs[1]
-                if extra_idx:
-                    row[5 + n_out:] = res[extra_idx]
-            tg = perf()
-            if k < N:
-                plant.do_step(t, h)
-            th = perf()
-            steps_done = k
-            prof[0] += (tb - ta) + (tf - te) + (th - tg)
-            prof[1] += td - tc
-            prof[2] += tg - tf
-            prof[3] += (tc - tb) + (te - td)
-            if bar is not None and k % 50 == 0:
-                bar.update(50 if k else 0)
-        if bar is not None:
-            bar.close()
-        loop_wall = perf() - loop0
+        manifest["setup_time_s"] = time.perf_counter() - wall0
+        try:
+            run_steps(plant, ctrl, ex, stages, t0, h, N, controller_check(ex.controller_names, run_name),
+                      take_meas, prog)
+        finally:
+            rec.write_s_in_loop = rec.write_s
         manifest["complete"] = True
     except SimulationFault as e:
         error = e
     except KeyboardInterrupt:
         interrupted = True
-        error = SimulationFault(f"interrupted by the user at t={t0 + steps_done * h:.6g} s", "master",
-                                t0 + steps_done * h)
+        t_at = t0 + prog.steps_done * h
+        error = SimulationFault(f"interrupted by the user at t={t_at:.6g} s", "master", t_at)
+    except ControllerError as e:  # the controller process died, hung or answered garbage
+        error = SimulationFault(str(e), run_name, prog.steps_done * h + t0)
     except CosimError as e:
         error = SimulationFault(str(e), "controller" if ctrl is None else run_name)
     finally:
+        for close in closers:
+            close()
         if ctrl is not None:
             try:
                 ctrl.close()
             except Exception:
                 pass
         plant.close()
-        if writer is not None:
-            writer.close()
-    wall = time.perf_counter() - wall0
-    manifest["wall_time_s"] = wall
-    if manifest["complete"]:
-        manifest["loop_time_s"] = loop_wall
-    manifest["steps"] = steps_done + 1 if manifest["complete"] else steps_done
+        if rec is not None:
+            rec.close()
+    manifest["wall_time_s"] = time.perf_counter() - wall0
+    if prog.completed:
+        manifest["loop_time_s"] = prog.loop_time_s
+    manifest["steps"] = prog.steps_done
     if manifest["steps"]:
-        per = prof / max(1, manifest["steps"]) * 1e6
-        manifest["step_breakdown_us"] = {"plant_fmi": per[0], "controller_round_trip": per[1],
-                                         "recording": per[2], "checks_and_copies": per[3]}
+        per = prog.prof / manifest["steps"] * 1e6
+        breakdown = dict(zip(PROFILE_KEYS, per[:4].tolist()))
+        if rec is not None:  # blocks written while the loop ran (runs over CHUNK rows), apart
+            loop_writes = rec.write_s_in_loop
+            breakdown["recording"] -= loop_writes / manifest["steps"] * 1e6
+            breakdown["recording_writes"] = loop_writes / manifest["steps"] * 1e6
+        manifest["step_breakdown_us"] = breakdown
     manifest["finished_utc"] = utc_now()
     if error is not None:
         manifest["error"] = str(error)
-    metrics, crits = {}, []
-    if writer is None:
+    if rec is None:
         if error is not None:
             raise error
-    else:
-        write_json_atomic(out_dir / "manifest.json", sanitize(manifest))
-        data = read_timeseries(out_dir / "timeseries.csv") if writer.rows_written else None
-        if data is not None and len(data["time"]) > 1 and closed_loop:
-            band, t_end, windows = metric_settings(sc, traj)
-            from .metrics import check_criteria, compute_metrics
-
-            metrics = compute_metrics(data, band=band, t_conv_end=t_end, windows=windows,
-                                      wall_time_s=manifest.get("loop_time_s", wall))
-            spec = next((c for c in sc.controllers if c.name == run_name), None)
-            if spec is not None and manifest["complete"]:
-                known = {k.partition(".")[2]: v for k, v in sc.known_deviations.items()
-                         if k.partition(".")[0] == run_name}
-                crits = check_criteria(metrics, spec.criteria, known)
-            write_json_atomic(out_dir / "metrics.json", sanitize(
-                {"scenario": sc.name, "controller": run_name, "complete": manifest["complete"],
-                 "metrics": metrics, "criteria": crits,
-                 "settings": {"convergence_band_m": band, "convergence_window_end_s": t_end,
-                              "steady_state_windows_s": windows}}))
-        if data is not None and sc.record.mat:
-            _write_mat(out_dir / "timeseries.mat", data)
-        if data is not None and sc.record.plots and len(data["time"]) > 1:
-            from .plots import run_figures
-
-            run_figures(data, out_dir, title=f"{sc.name} / {run_name}")
+        raise CosimError("internal: the run ended before recording started")
+    metrics, crits = _finish(sc, run_name, out_dir, manifest, rec.data(), traj, closed_loop)
     if interrupted:
         raise KeyboardInterrupt
     result = RunResult(sc.name, run_name, out_dir, metrics, bool(manifest["complete"]),
@@ -315,26 +234,93 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
     return result
 
 
-def _range_fault(names, values, lo, hi, t) -> SimulationFault:
-    for n, v, a, b in zip(names, values, lo, hi):
-        if not math.isfinite(v):
-            return SimulationFault(f"plant: output {n} is {v} at t={t:.6g} s", "plant", t)
-        if not (a < v < b):
-            return SimulationFault(f"plant: output {n} = {v:.6g} is outside its physical range "
-                                   f"({a:g}, {b:g}) at t={t:.6g} s", "plant", t)
-    return SimulationFault(f"plant: an output is out of range at t={t:.6g} s", "plant", t)
+class _Call:
+    """Adapts a plain function (k, t, ex) to the stage interface (an object with apply)."""
+
+    __slots__ = ("apply",)
+
+    def __init__(self, fn):
+        self.apply = fn
+
+
+def _as_stage(o):
+    return o if hasattr(o, "apply") else _Call(o)
+
+
+class Delay:
+    """Command manipulator: the input applied on [t_k, t_k+1) is u_{k-d} (0 V for k < d)."""
+
+    def __init__(self, d: int):
+        self.d = d
+        self.history = np.zeros((d + 1, 2))  # ring of commanded inputs
+
+    def apply(self, k, t, ex):
+        d, hist, res, inputs = self.d, self.history, ex.res, ex.inputs
+        if d == 0:
+            inputs[0] = res[0]
+            inputs[1] = res[1]
+            return
+        slot = hist[k % (d + 1)]
+        slot[0] = res[0]
+        slot[1] = res[1]
+        if k >= d:
+            applied = hist[(k - d) % (d + 1)]
+            inputs[0] = applied[0]
+            inputs[1] = applied[1]
+        else:
+            inputs[0] = inputs[1] = 0.0
+
+
+def _exchange(plant, ctrl, closed_loop: bool):
+    """The Exchange of a run, and the function that copies the measurements out of the outputs
+    (None when they are the first seven outputs in order: then ``meas`` is a view, no copy)."""
+    names = plant.output_names
+    outputs = plant.outputs
+    take = None
+    if closed_loop:
+        idx = np.array([names.index(n) for n in MEASUREMENTS])
+        if list(idx) == list(range(len(MEASUREMENTS))):
+            meas = outputs[:len(MEASUREMENTS)]
+        else:
+            meas = np.zeros(len(MEASUREMENTS))
+            take = lambda: np.take(outputs, idx, out=meas)  # noqa: E731
+    else:
+        meas = np.zeros(len(MEASUREMENTS))
+    ex = Exchange(outputs=outputs, meas=meas, inputs=plant.inputs, output_names=list(names),
+                  controller_names=list(ctrl.output_names), closed_loop=closed_loop)
+    return ex, take
+
+
+def _finish(sc, run_name, out_dir, manifest, data, traj, closed_loop):
+    """Manifest, metrics and criteria, .mat and figures of a run (complete or not)."""
+    metrics, crits = {}, []
+    write_json_atomic(out_dir / "manifest.json", sanitize(manifest))
+    if data is not None and len(data["time"]) > 1 and closed_loop:
+        band, t_end, windows = metric_settings(sc, traj)
+        from .metrics import check_criteria, compute_metrics
+
+        metrics = compute_metrics(data, band=band, t_conv_end=t_end, windows=windows,
+                                  wall_time_s=manifest.get("loop_time_s", manifest["wall_time_s"]))
+        spec = next((c for c in sc.controllers if c.name == run_name), None)
+        if spec is not None and manifest["complete"]:
+            known = {k.partition(".")[2]: v for k, v in sc.known_deviations.items()
+                     if k.partition(".")[0] == run_name}
+            crits = check_criteria(metrics, spec.criteria, known)
+        write_json_atomic(out_dir / "metrics.json", sanitize(
+            {"scenario": sc.name, "controller": run_name, "complete": manifest["complete"],
+             "metrics": metrics, "criteria": crits,
+             "settings": {"convergence_band_m": band, "convergence_window_end_s": t_end,
+                          "steady_state_windows_s": windows}}))
+    if data is not None and sc.record.mat:
+        _write_mat(out_dir / "timeseries.mat", data)
+    if data is not None and sc.record.plots and len(data["time"]) > 1:
+        from .plots import run_figures
+
+        run_figures(data, out_dir, title=f"{sc.name} / {run_name}")
+    return metrics, crits
 
 
 def _write_mat(path: Path, data: dict) -> None:
     from scipy.io import savemat
 
     savemat(path, {k: v for k, v in data.items()}, do_compression=True)
-
-
-def _progress(total: int, scenario: str, run: str):
-    import sys
-
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=f"{scenario}/{run}", unit="step", delay=1.0, leave=False,
-                file=sys.stderr, mininterval=0.25)

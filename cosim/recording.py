@@ -1,13 +1,17 @@
-"""Observers that record a run: an incremental CSV time-series writer and the run manifest.
+"""Recording a run: the time series (an exchange observer) and the run manifest.
 
-The time series is written in chunks as the run goes, so a crash loses at most the last chunk
-(``CHUNK`` rows). Values are printed with 17 significant digits: a float64 read back is the same bit
-pattern, and two runs of the same scenario give byte-identical files.
+:class:`Recorder` copies each recorded sample into preallocated arrays (three array copies per
+step, nothing allocated, nothing formatted). ``timeseries.csv`` is written in blocks of ``CHUNK``
+rows as they fill, and the rest at :meth:`Recorder.close`, which runs on every path (success,
+fault, Ctrl-C), so an incomplete run keeps every sample it had. Values are printed with 17
+significant digits: a float64 read back is the same bit pattern, and two runs of the same scenario
+give byte-identical files. Metrics and the .mat file are made from the arrays in memory.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import sys
@@ -16,43 +20,116 @@ from pathlib import Path
 
 import numpy as np
 
-CHUNK = 500
+CHUNK = 65536  # rows per block of the time series, written to the CSV when full
 
 
-class TimeseriesWriter:
-    """Preallocated row buffer, flushed to ``timeseries.csv`` every CHUNK rows."""
+class Recorder:
+    """Exchange observer: records (t_k, y_d, e, outputs at t_k, input on [t_k, t_k+1), controller
+    signals at t_k) at every ``every``-th step and the last one (docs/master.md, step 4).
 
-    def __init__(self, path: Path, columns: list[str]):
-        self.path = path
-        self.columns = list(columns)
-        self.buf = np.empty((CHUNK, len(columns)))
-        self.n = 0
-        self.rows_written = 0
-        self._f = open(path, "w", newline="")
+    Columns: ``time, y_d, e, <output_names>, u_P, u_N, <controller signals but u_P, u_N>`` (a
+    controller signal named like an output gets the prefix ``ctrl_``). ``y_d`` is the controller's
+    own y_d(t_k) when it reports one, else the scenario's reference evaluated at t_k; e = y - y_d.
+    ``extra`` adds columns recorded by manipulators (name -> a function returning its value array
+    of the recorded rows, evaluated at the end)."""
+
+    def __init__(self, path: Path, output_names: list[str], controller_names: list[str], t0: float,
+                 h: float, N: int, every: int, reference=None):
+        self.path = Path(path)
+        self.out_names, self.ctrl_names = list(output_names), list(controller_names)
+        self.t0, self.h, self.N, self.every = t0, h, N, every
+        self.reference = reference
+        taken = set(self.out_names) | {"y_d", "e", "time"}
+        self.extra_idx = [i for i, n in enumerate(self.ctrl_names) if n not in ("u_P", "u_N")]
+        extra = [self.ctrl_names[i] for i in self.extra_idx]
+        self.columns = (["time", "y_d", "e"] + self.out_names + ["u_P", "u_N"]
+                        + [n if n not in taken else f"ctrl_{n}" for n in extra])
+        self.total = N // every + 1 + (1 if N % every else 0)
+        cap = min(self.total, CHUNK)
+        self.Y = np.empty((cap, len(self.out_names)))
+        self.U = np.empty((cap, 2))
+        self.R = np.empty((cap, len(self.ctrl_names)))
+        self.cap, self.n, self.rows_written = cap, 0, 0
+        self.write_s = 0.0  # seconds spent writing blocks to the CSV
+        self.write_s_in_loop = 0.0  # of which while the loop ran (set by the master)
+        self.blocks: list[np.ndarray] = []
+        self._f = open(self.path, "w", newline="")
         self._f.write(",".join(self.columns) + "\n")
         self._f.flush()
+        self.apply = self._recorder()
 
-    def next_row(self) -> np.ndarray:
-        """The buffer row to fill for the next sample (flushes first when the buffer is full)."""
-        if self.n == CHUNK:
-            self.flush()
-        row = self.buf[self.n]
-        self.n += 1
-        return row
+    def _recorder(self):
+        Y, U, R, cap, every, N = self.Y, self.U, self.R, self.cap, self.every, self.N
+        rec = self
+
+        def apply(k, t, ex):
+            if every != 1 and k % every and k != N:
+                return
+            j = rec.n
+            if j == cap:
+                rec.flush()
+                j = 0
+            Y[j] = ex.outputs
+            U[j] = ex.inputs
+            R[j] = ex.res
+            rec.n = j + 1
+        return apply
+
+    @property
+    def rows(self) -> int:
+        return self.rows_written + self.n
+
+    def _steps(self, first_row: int, n: int) -> np.ndarray:
+        k = np.arange(first_row, first_row + n, dtype=np.int64) * self.every
+        return np.minimum(k, self.N)
+
+    def _block(self) -> np.ndarray:
+        """The current block's rows in the CSV's column layout."""
+        n, no = self.n, len(self.out_names)
+        out = np.empty((n, len(self.columns)))
+        t = self.t0 + self._steps(self.rows_written, n) * self.h  # = t0 + k*h, as in the loop
+        out[:, 0] = t
+        if "y_d" in self.ctrl_names:
+            y_d = self.R[:n, self.ctrl_names.index("y_d")]
+        elif self.reference is not None:
+            y_d = np.array([self.reference(float(x)) for x in t])
+        else:
+            y_d = np.full(n, math.nan)
+        out[:, 1] = y_d
+        out[:, 2] = (self.Y[:n, self.out_names.index("y")] - y_d) if "y" in self.out_names else math.nan
+        out[:, 3:3 + no] = self.Y[:n]
+        out[:, 3 + no:5 + no] = self.U[:n]
+        if self.extra_idx:
+            out[:, 5 + no:] = self.R[:n][:, self.extra_idx]
+        return out
 
     def flush(self) -> None:
+        t = time.perf_counter()
         if self.n:
-            np.savetxt(self._f, self.buf[: self.n], fmt="%.17g", delimiter=",")
+            block = self._block()
+            np.savetxt(self._f, block, fmt="%.17g", delimiter=",")
+            self.blocks.append(block)
             self.rows_written += self.n
             self.n = 0
         self._f.flush()
+        self.write_s += time.perf_counter() - t
 
     def close(self) -> None:
+        """Write what is left and close the file (safe to call more than once)."""
         if self._f.closed:
             return
-        self.flush()
-        os.fsync(self._f.fileno())
-        self._f.close()
+        try:
+            self.flush()
+            os.fsync(self._f.fileno())
+        finally:
+            self._f.close()
+
+    def data(self) -> dict[str, np.ndarray] | None:
+        """The recorded columns (after :meth:`close`), or None if nothing was recorded."""
+        if not self.blocks:
+            return None
+        arr = self.blocks[0] if len(self.blocks) == 1 else np.concatenate(self.blocks)
+        return {name: arr[:, i] for i, name in enumerate(self.columns)}
 
 
 def read_timeseries(path: Path) -> dict[str, np.ndarray]:

@@ -8,7 +8,7 @@ import pytest
 from _fixtures import isolated_cache, probe_fmu  # noqa: F401
 from cosim.errors import SimulationFault
 from cosim.master import run_one
-from cosim.recording import CHUNK, read_timeseries
+from cosim.recording import read_timeseries
 from cosim.scenario import parse_scenario
 
 
@@ -37,7 +37,7 @@ def _sc(fmu, **params):
     }, "test")
 
 
-def _check_partial(out, t_fault):
+def _check_partial(out, t_fault, rows):
     folder = out / "faults" / "c"
     manifest = json.loads((folder / "manifest.json").read_text())
     assert manifest["complete"] is False
@@ -45,7 +45,8 @@ def _check_partial(out, t_fault):
     d = read_timeseries(folder / "timeseries.csv")
     # everything recorded before the fault is there (nothing lost beyond the fault itself)
     assert d["time"][-1] == pytest.approx(t_fault, abs=1.5e-3)
-    assert len(d["time"]) > CHUNK
+    assert len(d["time"]) == rows  # every sample before the fault, none lost
+    np.testing.assert_array_equal(d["time"], np.arange(len(d["time"])) * 1e-3)
     return manifest
 
 
@@ -55,25 +56,25 @@ def test_fmu_error_names_call_time_and_log(probe_fmu, tmp_path):
     msg = str(e.value)
     assert "\n" not in msg
     assert "fmi2DoStep" in msg and "t=0.7 s" in msg and "failing on purpose" in msg
-    _check_partial(tmp_path, 0.7)
+    _check_partial(tmp_path, 0.7, 701)  # doStep(0.7) fails after the sample at 0.7
 
 
 def test_nan_in_plant_output(probe_fmu, tmp_path):
     with pytest.raises(SimulationFault, match=r"plant: output y is nan at t=0\.80\d* s"):
         run_one(_sc(probe_fmu, nan_at=0.8), "c", lambda: Const(), tmp_path, progress=False)
-    _check_partial(tmp_path, 0.8)
+    _check_partial(tmp_path, 0.8, 801)  # y is NaN at 0.801, the samples until 0.8 are kept
 
 
 def test_pressure_below_zero(probe_fmu, tmp_path):
     with pytest.raises(SimulationFault, match=r"output p_P = -1 is outside its physical range"):
         run_one(_sc(probe_fmu, negp_at=0.9), "c", lambda: Const(), tmp_path, progress=False)
-    _check_partial(tmp_path, 0.9)
+    _check_partial(tmp_path, 0.9, 901)
 
 
 def test_nan_from_controller(probe_fmu, tmp_path):
     with pytest.raises(SimulationFault, match=r"controller c: output u_P is nan at t=0\.6"):
         run_one(_sc(probe_fmu), "c", lambda: Const(bad_at=0.6), tmp_path, progress=False)
-    _check_partial(tmp_path, 0.6)
+    _check_partial(tmp_path, 0.6, 600)  # u_P is NaN at 0.6: not recorded
 
 
 def test_unknown_parameter_is_an_input_error_and_writes_nothing(probe_fmu, tmp_path):
@@ -82,3 +83,114 @@ def test_unknown_parameter_is_an_input_error_and_writes_nothing(probe_fmu, tmp_p
     with pytest.raises(CosimError, match=r"plant.parameters: 'nope' is not a variable of the FMU"):
         run_one(_sc(probe_fmu, nope=1.0), "c", lambda: Const(), tmp_path, progress=False)
     assert not (tmp_path / "faults").exists()
+
+
+# -- faults in a `cosim run` (a real controller process, the real CLI) ------------------------------
+
+import os  # noqa: E402
+import signal  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+COSIM = [sys.executable, "-m", "cosim.cli"]
+
+
+def _scenario_file(tmp_path, fmu, stop=600.0, timeout_s=1.0) -> Path:
+    """CF on the probe, y and v held at 0 (the probe integrates u_P: CF's gains would run away)."""
+    p = tmp_path / "long.yaml"
+    p.write_text(f"""name: long
+plant: {{fmu: "{fmu}", signals: {{y: {{constant: 0.0}}, v: {{constant: 0.0}}}}}}
+time: {{stop: {stop}, step: 0.001}}
+controllers:
+  - {{name: CF, cf: {{}}, timeout_s: {timeout_s}}}
+record: {{mat: false, plots: false}}
+""")
+    return p
+
+
+def _start_run(tmp_path, fmu):
+    out = tmp_path / "out"
+    proc = subprocess.Popen(COSIM + ["run", str(_scenario_file(tmp_path, fmu)), "--quiet", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    manifest = out / "long" / "CF" / "manifest.json"
+    deadline = time.monotonic() + 120
+    while not manifest.is_file():  # written once the plant and the controller are up
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "the run did not start"
+        time.sleep(0.05)
+    time.sleep(0.5)  # mid-run: 600 s of simulated time take far longer than this
+    return proc, out / "long" / "CF", json.loads(manifest.read_text())["controller_pid"]
+
+
+def _finished(proc, timeout=60):
+    try:
+        stdout, stderr = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
+    return proc.returncode, stderr.strip().splitlines()
+
+
+def _kept(folder, error_part):
+    """The partial results: manifest incomplete with the error, every sample until the fault."""
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["complete"] is False
+    assert error_part in manifest["error"]
+    d = read_timeseries(folder / "timeseries.csv")
+    n = len(d["time"])
+    assert n > 10 and n in (manifest["steps"], manifest["steps"] + 1)
+    np.testing.assert_allclose(d["time"], np.arange(n) * 1e-3, rtol=0, atol=1e-12)
+    assert np.all(np.isfinite(d["u_P"]))
+    return manifest
+
+
+def test_controller_killed_mid_run(probe_fmu, tmp_path):
+    proc, folder, pid = _start_run(tmp_path, probe_fmu)
+    os.kill(pid, signal.SIGKILL)
+    rc, err = _finished(proc)
+    assert rc == 3, err
+    assert len(err) == 1 and err[0].startswith("cosim: error: controller 'CF'")
+    assert "process died (killed by signal SIGKILL)" in err[0] and "partial results kept" in err[0]
+    _kept(folder, "SIGKILL")
+
+
+def test_controller_hung_mid_run(probe_fmu, tmp_path):
+    proc, folder, pid = _start_run(tmp_path, probe_fmu)
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        rc, err = _finished(proc)
+    finally:
+        try:
+            os.kill(pid, signal.SIGKILL)  # the master kills it too; this is in case it did not
+        except ProcessLookupError:
+            pass
+    assert rc == 3, err
+    assert len(err) == 1 and "no reply within 1.0 s during step at t=" in err[0], err
+    _kept(folder, "no reply within 1.0 s")
+
+
+def test_ctrl_c_during_cosim_run(probe_fmu, tmp_path):
+    proc, folder, pid = _start_run(tmp_path, probe_fmu)
+    proc.send_signal(signal.SIGINT)
+    rc, err = _finished(proc)
+    assert rc == 130, err
+    assert err == ["cosim: interrupted; results so far are kept and marked incomplete"]
+    _kept(folder, "interrupted by the user at t=")
+    with pytest.raises(ProcessLookupError):  # the controller process is gone as well
+        for _ in range(100):
+            os.kill(pid, 0)
+            time.sleep(0.05)
+
+
+def test_non_zip_plant_fmu(tmp_path):
+    bad = tmp_path / "plant.fmu"
+    bad.write_text("this is not a zip archive\n")
+    out = tmp_path / "out"
+    rc, err = _finished(subprocess.Popen(
+        COSIM + ["run", str(_scenario_file(tmp_path, bad, stop=0.1)), "--quiet", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    assert rc == 2, err
+    assert len(err) == 1 and err[0].startswith(f"cosim: error: {bad}: not a readable FMU (zip) archive")
+    assert not out.exists()  # nothing written, nothing half-written
