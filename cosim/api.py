@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .errors import CosimError
-from .master import OpenLoopSource, RunResult, run_one
+from .master import OpenLoopSource, RunResult, check_events, run_one
 from .scenario import Scenario, load_scenario  # noqa: F401  (re-exported)
 
 
@@ -34,6 +34,7 @@ def run_scenario(sc: Scenario, controller: str | None = None, out: str | Path = 
         raise CosimError(f"--controller {controller}: no such controller in {sc.name} "
                          f"(available: {', '.join(names)})")
     names = [n for n in names if controller is None or n == controller]
+    check_events(sc)
     factories = {n: _factory(sc, n) for n in names}  # every input checked before anything starts
     spawned = [n for n in names if _spawns_process(sc, n)]
     results, faults, used = [], [], set()

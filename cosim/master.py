@@ -26,6 +26,7 @@ from controller.link import ControllerError
 
 from .algorithm import PROFILE_KEYS, Exchange, Progress, Stages, controller_check, run_steps
 from .errors import CosimError, SimulationFault
+from .manipulators import Delay, Events, plan_events
 from .observers import PHYSICAL_RANGE, ProgressBar, RangeCheck  # noqa: F401  (PHYSICAL_RANGE re-exported)
 from .recording import Recorder, sanitize, utc_now, versions, write_json_atomic
 from .units import parse_unit
@@ -88,6 +89,20 @@ def plant_fmu_path(sc) -> Path:
     return p
 
 
+def check_events(sc) -> None:
+    """Check the scenario's events against the plant FMU's model description (no binary loaded):
+    run before any process starts."""
+    if not sc.events:
+        return
+    from .binding import PlantBinding
+
+    binding = PlantBinding(sc, plant_fmu_path(sc), [], plan_only=True)
+    try:
+        plan_events(sc, binding)
+    finally:
+        binding.close()
+
+
 def open_plant(sc, needs: list[str]):
     """Load the plant FMU and check its mapping offers what the run needs (all problems at once)."""
     from .binding import PlantBinding
@@ -130,6 +145,11 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
     traj = trajectory_from_spec(sc.reference)
     closed_loop = run_name != (sc.open_loop.name if sc.open_loop else None)
     plant = open_plant(sc, MEASUREMENTS if closed_loop else [])
+    try:
+        planned = plan_events(sc, plant)  # every event checked before anything is written
+    except BaseException:
+        plant.close()
+        raise
     slave = plant.slave
     out_dir = Path(out_root) / sc.name / run_name
     t0, t_stop, h = sc.time.start, sc.time.stop, sc.time.step
@@ -163,13 +183,20 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         plant.start(t0, t_stop, h)
         ctrl = make_controller()
         manifest["controller_pid"] = ctrl.pid
-        ex, take_meas = _exchange(plant, ctrl, closed_loop)
+        manifest["events"] = [p.manifest(t0, h, sc.events[p.index]) for p in planned]
+        meas_m = [Events("measurement", planned)] if any(p.stage == "measurement" for p in planned) else []
+        ex, take_meas = _exchange(plant, ctrl, closed_loop, bool(meas_m))
         for stale in ("timeseries.csv", "metrics.json", "timeseries.mat"):
             (out_dir / stale).unlink(missing_ok=True)
         rec = Recorder(out_dir / "timeseries.csv", ex.output_names, ex.controller_names, t0, h, N,
-                       sc.record.every, reference=lambda t: traj.eval(t)[0])
-        stages = Stages(output_observers=[RangeCheck(ex.output_names)],
-                        command=[Delay(sc.controller_delay_steps)], exchange_observers=[rec.apply])
+                       sc.record.every, reference=lambda t: traj.eval(t)[0],
+                       measured=MEASUREMENTS if meas_m else None)
+        cmd_m = [Delay(sc.controller_delay_steps)]
+        if any(p.stage == "command" for p in planned):
+            cmd_m.append(Events("command", planned))
+        plant_m = [Events("plant", planned, slave)] if any(p.stage == "plant" for p in planned) else []
+        stages = Stages(output_observers=[RangeCheck(ex.output_names)], measurement=meas_m,
+                        command=cmd_m, plant=plant_m, exchange_observers=[rec.apply])
         if progress:
             bar = ProgressBar(N, sc.name, run_name)
             closers.append(bar.close)
@@ -223,7 +250,8 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         if error is not None:
             raise error
         raise CosimError("internal: the run ended before recording started")
-    metrics, crits = _finish(sc, run_name, out_dir, manifest, rec.data(), traj, closed_loop)
+    metrics, crits = _finish(sc, run_name, out_dir, manifest, rec.data(), traj, closed_loop,
+                             [e["applied_at_s"] for e in manifest.get("events", [])])
     if interrupted:
         raise KeyboardInterrupt
     result = RunResult(sc.name, run_name, out_dir, metrics, bool(manifest["complete"]),
@@ -247,39 +275,16 @@ def _as_stage(o):
     return o if hasattr(o, "apply") else _Call(o)
 
 
-class Delay:
-    """Command manipulator: the input applied on [t_k, t_k+1) is u_{k-d} (0 V for k < d)."""
-
-    def __init__(self, d: int):
-        self.d = d
-        self.history = np.zeros((d + 1, 2))  # ring of commanded inputs
-
-    def apply(self, k, t, ex):
-        d, hist, res, inputs = self.d, self.history, ex.res, ex.inputs
-        if d == 0:
-            inputs[0] = res[0]
-            inputs[1] = res[1]
-            return
-        slot = hist[k % (d + 1)]
-        slot[0] = res[0]
-        slot[1] = res[1]
-        if k >= d:
-            applied = hist[(k - d) % (d + 1)]
-            inputs[0] = applied[0]
-            inputs[1] = applied[1]
-        else:
-            inputs[0] = inputs[1] = 0.0
-
-
-def _exchange(plant, ctrl, closed_loop: bool):
+def _exchange(plant, ctrl, closed_loop: bool, manipulated: bool):
     """The Exchange of a run, and the function that copies the measurements out of the outputs
-    (None when they are the first seven outputs in order: then ``meas`` is a view, no copy)."""
+    (None when they are the first seven outputs in order and no manipulator changes them: then
+    ``meas`` is a view of the outputs, no copy)."""
     names = plant.output_names
     outputs = plant.outputs
     take = None
     if closed_loop:
         idx = np.array([names.index(n) for n in MEASUREMENTS])
-        if list(idx) == list(range(len(MEASUREMENTS))):
+        if list(idx) == list(range(len(MEASUREMENTS))) and not manipulated:
             meas = outputs[:len(MEASUREMENTS)]
         else:
             meas = np.zeros(len(MEASUREMENTS))
@@ -291,7 +296,7 @@ def _exchange(plant, ctrl, closed_loop: bool):
     return ex, take
 
 
-def _finish(sc, run_name, out_dir, manifest, data, traj, closed_loop):
+def _finish(sc, run_name, out_dir, manifest, data, traj, closed_loop, marks=()):
     """Manifest, metrics and criteria, .mat and figures of a run (complete or not)."""
     metrics, crits = {}, []
     write_json_atomic(out_dir / "manifest.json", sanitize(manifest))
@@ -316,7 +321,7 @@ def _finish(sc, run_name, out_dir, manifest, data, traj, closed_loop):
     if data is not None and sc.record.plots and len(data["time"]) > 1:
         from .plots import run_figures
 
-        run_figures(data, out_dir, title=f"{sc.name} / {run_name}")
+        run_figures(data, out_dir, title=f"{sc.name} / {run_name}", events=marks)
     return metrics, crits
 
 

@@ -14,7 +14,22 @@ _GRID = {"left": 0.11, "right": 0.97, "top": 0.94, "bottom": 0.08, "hspace": 0.1
 _COLORS = ["tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown"]
 
 
+_MARKS: list[float] = []  # event times drawn on the figures run_figures makes (see mark_events)
+
+
+def mark_events(axes, times, label: bool = True) -> None:
+    """Draw each event time as a dotted vertical line on every axis (labelled on the first)."""
+    for j, ax in enumerate(axes):
+        for i, t in enumerate(times):
+            ax.axvline(t, color="0.35", ls=":", lw=1.0, zorder=0)
+            if label and j == 0:
+                ax.annotate(f"E{i}", (t, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -10),
+                            textcoords="offset points", fontsize=7, color="0.3")
+
+
 def _save(fig, path: Path) -> Path:
+    if _MARKS:
+        mark_events(fig.axes, _MARKS)
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
@@ -75,11 +90,16 @@ def fig_voltages(runs: dict[str, dict], path: Path, title: str = "") -> Path:
     return _save(fig, path)
 
 
-def run_figures(data: dict, out_dir: Path, title: str = "") -> list[Path]:
+def run_figures(data: dict, out_dir: Path, title: str = "", events=()) -> list[Path]:
+    """The paper's figures of one run; ``events``: times [s] drawn as markers (E0, E1, ...)."""
     runs = {title.split("/")[-1].strip() or "run": data}
-    return [fig_position(runs, out_dir / "fig3_position.png", title),
-            fig_pressures(runs, out_dir / "fig4_pressures.png", title),
-            fig_voltages(runs, out_dir / "fig5_voltages.png", title)]
+    _MARKS[:] = list(events)
+    try:
+        return [fig_position(runs, out_dir / "fig3_position.png", title),
+                fig_pressures(runs, out_dir / "fig4_pressures.png", title),
+                fig_voltages(runs, out_dir / "fig5_voltages.png", title)]
+    finally:
+        _MARKS.clear()
 
 
 def fig_summary(rows: list[dict], path: Path) -> Path:

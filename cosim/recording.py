@@ -34,7 +34,7 @@ class Recorder:
     of the recorded rows, evaluated at the end)."""
 
     def __init__(self, path: Path, output_names: list[str], controller_names: list[str], t0: float,
-                 h: float, N: int, every: int, reference=None):
+                 h: float, N: int, every: int, reference=None, measured: list[str] | None = None):
         self.path = Path(path)
         self.out_names, self.ctrl_names = list(output_names), list(controller_names)
         self.t0, self.h, self.N, self.every = t0, h, N, every
@@ -42,13 +42,16 @@ class Recorder:
         taken = set(self.out_names) | {"y_d", "e", "time"}
         self.extra_idx = [i for i, n in enumerate(self.ctrl_names) if n not in ("u_P", "u_N")]
         extra = [self.ctrl_names[i] for i in self.extra_idx]
+        self.measured = list(measured or [])  # the values sent to the controller, when manipulated
         self.columns = (["time", "y_d", "e"] + self.out_names + ["u_P", "u_N"]
-                        + [n if n not in taken else f"ctrl_{n}" for n in extra])
+                        + [n if n not in taken else f"ctrl_{n}" for n in extra]
+                        + [f"meas_{n}" for n in self.measured])
         self.total = N // every + 1 + (1 if N % every else 0)
         cap = min(self.total, CHUNK)
         self.Y = np.empty((cap, len(self.out_names)))
         self.U = np.empty((cap, 2))
         self.R = np.empty((cap, len(self.ctrl_names)))
+        self.M = np.empty((cap, len(self.measured)))
         self.cap, self.n, self.rows_written = cap, 0, 0
         self.write_s = 0.0  # seconds spent writing blocks to the CSV
         self.write_s_in_loop = 0.0  # of which while the loop ran (set by the master)
@@ -59,9 +62,9 @@ class Recorder:
         self.apply = self._recorder()
 
     def _recorder(self):
-        Y, U, R, cap, every, N = self.Y, self.U, self.R, self.cap, self.every, self.N
+        Y, U, R, M, cap, every, N = self.Y, self.U, self.R, self.M, self.cap, self.every, self.N
         rec = self
-
+        has_m = bool(self.measured)
         def apply(k, t, ex):
             if every != 1 and k % every and k != N:
                 return
@@ -72,6 +75,8 @@ class Recorder:
             Y[j] = ex.outputs
             U[j] = ex.inputs
             R[j] = ex.res
+            if has_m:
+                M[j] = ex.meas
             rec.n = j + 1
         return apply
 
@@ -99,8 +104,11 @@ class Recorder:
         out[:, 2] = (self.Y[:n, self.out_names.index("y")] - y_d) if "y" in self.out_names else math.nan
         out[:, 3:3 + no] = self.Y[:n]
         out[:, 3 + no:5 + no] = self.U[:n]
-        if self.extra_idx:
-            out[:, 5 + no:] = self.R[:n][:, self.extra_idx]
+        ne = len(self.extra_idx)
+        if ne:
+            out[:, 5 + no:5 + no + ne] = self.R[:n][:, self.extra_idx]
+        if self.measured:
+            out[:, 5 + no + ne:] = self.M[:n]
         return out
 
     def flush(self) -> None:

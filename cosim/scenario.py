@@ -398,6 +398,37 @@ class RecordSpec(_Strict):
                                      description="further FMU variables to record, by their FMU name")
 
 
+class EventSpec(_Strict):
+    """A timed event on the exchange (docs/master.md, "Events"): at ``at`` the ``target`` is set to
+    ``value``, biased by it, ramped by it over ``duration``, or reset to its own value."""
+
+    at: float = Field(..., description="time [s]; applied at the first communication point t_k >= at")
+    target: str = Field(..., pattern=r"^(plant|measurement|command)\.[^\s]+$",
+                        description="plant.<FMU input or tunable parameter, or canonical parameter>, "
+                                    "measurement.<y|v|a|p_P|p_N|T_P|T_N> (what the controller receives) "
+                                    "or command.<u_P|u_N> (what the plant receives)")
+    action: Literal["set", "bias", "ramp", "reset"] = Field(
+        ..., description="set: replace by value; bias: add value; ramp: add value*min(1, (t-at)/duration); "
+                         "reset: back to the target's own value (ends earlier events on it)")
+    value: Union[float, ParameterValue, None] = Field(
+        None, description="SI for measurement., command. and canonical plant parameters; for an FMU "
+                          "variable a bare number is in its unit, {value, unit} is converted")
+    duration: float | None = Field(None, gt=0, description="set/bias: how long the event lasts [s] "
+                                                           "(default: to the end); ramp: the ramp time (required)")
+
+    _fin = field_validator("at")(_finite)
+
+    @model_validator(mode="after")
+    def _fields(self):
+        if self.action == "reset" and self.value is not None:
+            raise ValueError("reset takes no value")
+        if self.action != "reset" and self.value is None:
+            raise ValueError(f"{self.action} needs a value")
+        if self.action == "ramp" and self.duration is None:
+            raise ValueError("ramp needs a duration")
+        return self
+
+
 class Scenario(_Strict):
     """One experiment."""
 
@@ -421,6 +452,8 @@ class Scenario(_Strict):
     metrics: MetricSettings = Field(default_factory=MetricSettings,
                                     description="convergence band and steady-state windows (docs/metrics.md)")
     record: RecordSpec = Field(default_factory=RecordSpec, description="what to record and write")
+    events: list[EventSpec] = Field(default_factory=list, description="timed events on the plant, the "
+                                                                      "measurements or the commands")
     known_deviations: dict[str, str] = Field(
         default_factory=dict,
         description="acceptance criteria ('<controller>.<metric>') or paper claims (claim id) that are "
@@ -523,6 +556,14 @@ def parse_scenario(data: Any, source: str = "<scenario>", node=None, base_dir: P
         raise ScenarioError(f"{where}: {path}: {msg}{more}") from None
     _check_reference(sc, source, node)
     sc._base_dir = base_dir or Path(".")  # type: ignore[attr-defined]
+    sc._event_lines = [_line_of(node, ("events", i)) if node is not None else None  # type: ignore[attr-defined]
+                       for i in range(len(sc.events))]
+    for i, e in enumerate(sc.events):  # the rest of an event's checks needs the FMU (cosim/events.py)
+        if not (sc.time.start <= e.at <= sc.time.stop):
+            line = _line_of(node, ("events", i, "at")) if node is not None else None
+            where = f"{source}:{line}" if line else source
+            raise ScenarioError(f"{where}: events[{i}].at: {e.at:g} s is outside the run "
+                                f"[{sc.time.start:g}, {sc.time.stop:g}] s")
     return sc
 
 
