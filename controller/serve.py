@@ -64,6 +64,8 @@ class Session:
                 raise ValueError(f"HELLO must be {{'protocol': {PROTOCOL_VERSION}, 'config': {{...}}}}")
             from .factory import build_controller
             ctl, info = build_controller(msg["config"])
+            from .estimators import with_estimator
+            ctl = with_estimator(ctl, msg["config"])  # v, a estimated from y (sensors.measured)
         except Exception as exc:
             text = " ".join(str(exc).split())
             self.send(error_frame(0, f"{type(exc).__name__}: {text}"))

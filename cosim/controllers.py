@@ -82,7 +82,14 @@ def controller_config(sc, spec) -> dict:
         "reference": sc.reference,
         "model": model,
         "settings": spec.settings.to_controller(),
+        **_estimator(sc),
     }
+
+
+def _estimator(sc) -> dict:
+    """The estimator of v and a the controller's process runs when the scenario does not measure them."""
+    m = sc.sensors.measured
+    return {} if m is None or "v" in m else {"estimator": sc.sensors.estimator.model_dump()}
 
 
 def design(sc, spec) -> dict:

@@ -27,6 +27,7 @@ from controller.link import ControllerError
 from .algorithm import PROFILE_KEYS, Exchange, Progress, Stages, controller_check, run_steps
 from .errors import CosimError, SimulationFault
 from .manipulators import Delay, Events, plan_events
+from .sensors import Sensors, active as sensors_active
 from .observers import PHYSICAL_RANGE, ProgressBar, RangeCheck  # noqa: F401  (PHYSICAL_RANGE re-exported)
 from .recording import Recorder, sanitize, utc_now, versions, write_json_atomic
 from .units import parse_unit
@@ -184,7 +185,11 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         ctrl = make_controller()
         manifest["controller_pid"] = ctrl.pid
         manifest["events"] = [p.manifest(t0, h, sc.events[p.index]) for p in planned]
-        meas_m = [Events("measurement", planned)] if any(p.stage == "measurement" for p in planned) else []
+        if sensors_active(sc.sensors):
+            manifest["sensors"] = sc.sensors.model_dump(mode="json")
+        meas_m = [Sensors(sc.sensors, sc.seed, t0, h, N)] if sensors_active(sc.sensors) and closed_loop else []
+        if any(p.stage == "measurement" for p in planned):
+            meas_m.append(Events("measurement", planned))
         ex, take_meas = _exchange(plant, ctrl, closed_loop, bool(meas_m))
         for stale in ("timeseries.csv", "metrics.json", "timeseries.mat"):
             (out_dir / stale).unlink(missing_ok=True)

@@ -398,6 +398,63 @@ class RecordSpec(_Strict):
                                      description="further FMU variables to record, by their FMU name")
 
 
+class DropoutSpec(_Strict):
+    """Samples lost on the way to the controller, which then holds the last value it received."""
+
+    probability: float = Field(0.0, ge=0, lt=1, description="chance that a sample is lost (independent per sample)")
+    windows: list[tuple[float, float]] = Field(default_factory=list,
+                                               description="[t_from, t_to) time windows [s] in which every sample is lost")
+
+
+class SensorModel(_Strict):
+    """One measured signal's sensor, applied in this order: bias + drift·(t − t0), Gaussian noise,
+    saturation, quantisation, transport delay, dropouts (docs/master.md, "Sensor models"). SI units."""
+
+    bias: float = Field(0.0, description="constant offset")
+    drift: float = Field(0.0, description="offset growing linearly in time, per second")
+    noise_std: float = Field(0.0, ge=0, description="standard deviation of white Gaussian noise")
+    saturation: tuple[float, float] | None = Field(None, description="[lo, hi]: the sensor's range")
+    quantization: float | None = Field(None, gt=0, description="resolution: values are multiples of it")
+    delay_samples: int = Field(0, ge=0, le=10000, description="transport delay in samples")
+    dropout: DropoutSpec | None = Field(None, description="lost samples, held at the last value")
+
+    _fin = field_validator("bias", "drift", "noise_std")(_finite)
+
+
+class EstimatorSpec(_Strict):
+    """How the controller's process estimates v and a from the sampled y (controller/estimators.py)."""
+
+    kind: Literal["levant", "finite_difference"] = Field(
+        "levant", description="levant: Levant's robust exact differentiator of order 2; "
+                              "finite_difference: backward differences through first-order low-pass filters")
+    L: float = Field(100.0, gt=0, description="levant: Lipschitz bound of d3y/dt3 [m/s3]")
+    substeps: int = Field(10, ge=1, le=1000, description="levant: Euler sub-steps per sample")
+    cutoff_Hz: float = Field(100.0, gt=0, description="finite_difference: cut-off of each low-pass [Hz]")
+
+
+class SensorsSpec(_Strict):
+    """What the controller measures and through which sensors."""
+
+    measured: list[Literal["y", "v", "a", "p_P", "p_N", "T_P", "T_N"]] | None = Field(
+        None, description="signals read from the plant; [y, p_P, p_N] (without v and a) makes the "
+                          "controller's process estimate v and a from y (default: all seven)")
+    estimator: EstimatorSpec = Field(default_factory=EstimatorSpec, description="used when v and a are not measured")
+    signals: dict[Literal["y", "v", "a", "p_P", "p_N", "T_P", "T_N"], SensorModel] = Field(
+        default_factory=dict, description="sensor model per measured signal")
+
+    @model_validator(mode="after")
+    def _measured(self):
+        if self.measured is not None:
+            if "y" not in self.measured:
+                raise ValueError("measured: y must be measured")
+            if ("v" in self.measured) != ("a" in self.measured):
+                raise ValueError("measured: give both v and a, or neither (then both are estimated)")
+            lacking = [n for n in self.signals if n not in self.measured]
+            if lacking:
+                raise ValueError(f"signals: {', '.join(lacking)} not measured")
+        return self
+
+
 class EventSpec(_Strict):
     """A timed event on the exchange (docs/master.md, "Events"): at ``at`` the ``target`` is set to
     ``value``, biased by it, ramped by it over ``duration``, or reset to its own value."""
@@ -452,6 +509,8 @@ class Scenario(_Strict):
     metrics: MetricSettings = Field(default_factory=MetricSettings,
                                     description="convergence band and steady-state windows (docs/metrics.md)")
     record: RecordSpec = Field(default_factory=RecordSpec, description="what to record and write")
+    sensors: SensorsSpec = Field(default_factory=SensorsSpec, description="sensor models between "
+                                                                        "plant and controller (seeded by seed)")
     events: list[EventSpec] = Field(default_factory=list, description="timed events on the plant, the "
                                                                       "measurements or the commands")
     known_deviations: dict[str, str] = Field(
