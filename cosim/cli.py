@@ -57,6 +57,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--controller", metavar="NAME", help="run only this controller")
     r.add_argument("--out", default="results", metavar="DIR", help="results folder (default: results)")
     r.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
+    r.add_argument("--realtime", action="store_true",
+                   help="pace the run to the wall clock (realtime.enabled); lateness in manifest.json")
+    r.add_argument("--rtf", type=float, metavar="F", help="real-time factor with --realtime (default 1.0)")
 
     c = sub.add_parser("compare", help="run scenarios and write the ISM-vs-CF comparison report",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -170,6 +173,10 @@ def _load(args):
 def cmd_run(args) -> int:
     from .api import run_scenario
 
+    if args.realtime:
+        args.overrides = list(args.overrides) + ["realtime.enabled=true"]
+    if args.rtf is not None:
+        args.overrides = list(args.overrides) + [f"realtime.rtf={args.rtf!r}"]
     sc = _load(args)
     results = run_scenario(sc, controller=args.controller, out=args.out, progress=not args.quiet)
     if not args.quiet:
@@ -184,6 +191,8 @@ def summary_table(results) -> str:
             ("max_abs_u_V", "max|u| [V]", 1, "{:.2f}"), ("u_total_variation_V", "TV(u) [V/s]", 1, "{:.0f}"),
             ("pressure_min_Pa", "p min [bar]", 1e-5, "{:.2f}"), ("pressure_max_Pa", "p max [bar]", 1e-5, "{:.2f}"),
             ("realtime_factor", "x realtime", 1, "{:.1f}")]
+    if any("lateness_p99_us" in r.metrics for r in results):
+        keys.append(("lateness_p99_us", "late p99 [us]", 1, "{:.0f}"))
     head = ["run"] + [k[1] for k in keys]
     rows = []
     for r in results:

@@ -27,6 +27,7 @@ from controller.link import ControllerError
 from .algorithm import PROFILE_KEYS, Exchange, Progress, Stages, controller_check, run_steps
 from .errors import CosimError, SimulationFault
 from .manipulators import Delay, Events, plan_events
+from .pacing import Pacer, lateness_figure
 from .sensors import Sensors, active as sensors_active
 from .observers import PHYSICAL_RANGE, ProgressBar, RangeCheck  # noqa: F401  (PHYSICAL_RANGE re-exported)
 from .recording import Recorder, sanitize, utc_now, versions, write_json_atomic
@@ -177,6 +178,7 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         "started_utc": utc_now(), "versions": versions(), "complete": False, "error": None,
     }
     prog = Progress()
+    pacer = None
     error = None
     interrupted = False
     try:
@@ -207,11 +209,13 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
             closers.append(bar.close)
             stages.exchange_observers.append(bar)
         stages.exchange_observers = [_as_stage(o) for o in stages.exchange_observers]
+        if sc.realtime.enabled:
+            pacer = Pacer(t0, h, N, sc.realtime.rtf, sc.realtime.overrun, sc.realtime.miss_after_s)
         write_json_atomic(out_dir / "manifest.json", sanitize(manifest))
         manifest["setup_time_s"] = time.perf_counter() - wall0
         try:
             run_steps(plant, ctrl, ex, stages, t0, h, N, controller_check(ex.controller_names, run_name),
-                      take_meas, prog)
+                      take_meas, prog, pacer)
         finally:
             rec.write_s_in_loop = rec.write_s
         manifest["complete"] = True
@@ -248,6 +252,8 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
             breakdown["recording"] -= loop_writes / manifest["steps"] * 1e6
             breakdown["recording_writes"] = loop_writes / manifest["steps"] * 1e6
         manifest["step_breakdown_us"] = breakdown
+    if pacer is not None:
+        manifest["realtime"] = pacer.summary(h)
     manifest["finished_utc"] = utc_now()
     if error is not None:
         manifest["error"] = str(error)
@@ -257,6 +263,11 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         raise CosimError("internal: the run ended before recording started")
     metrics, crits = _finish(sc, run_name, out_dir, manifest, rec.data(), traj, closed_loop,
                              [e["applied_at_s"] for e in manifest.get("events", [])])
+    if pacer is not None and manifest["realtime"].get("steps"):
+        metrics["lateness_p99_us"] = manifest["realtime"]["lateness_p99_us"]
+        if sc.record.plots:
+            lateness_figure(pacer.late[:pacer.n], out_dir / "realtime_lateness.png",
+                            f"{sc.name} / {run_name}: real-time pacing", pacer.miss_after)
     if interrupted:
         raise KeyboardInterrupt
     result = RunResult(sc.name, run_name, out_dir, metrics, bool(manifest["complete"]),

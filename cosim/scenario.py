@@ -455,6 +455,16 @@ class SensorsSpec(_Strict):
         return self
 
 
+class RealtimeSpec(_Strict):
+    """Pace the run to the wall clock (docs/master.md, "Real-time pacing")."""
+
+    enabled: bool = Field(False, description="pace each send to the controller to an absolute deadline")
+    rtf: float = Field(1.0, gt=0, description="real-time factor: simulated seconds per wall second")
+    overrun: Literal["continue", "abort"] = Field("continue", description="a deadline miss is counted "
+                                                                          "(continue) or stops the run (abort)")
+    miss_after_s: float | None = Field(None, gt=0, description="lateness that makes a miss (default h/(2 rtf))")
+
+
 class EventSpec(_Strict):
     """A timed event on the exchange (docs/master.md, "Events"): at ``at`` the ``target`` is set to
     ``value``, biased by it, ramped by it over ``duration``, or reset to its own value."""
@@ -511,6 +521,7 @@ class Scenario(_Strict):
     record: RecordSpec = Field(default_factory=RecordSpec, description="what to record and write")
     sensors: SensorsSpec = Field(default_factory=SensorsSpec, description="sensor models between "
                                                                         "plant and controller (seeded by seed)")
+    realtime: RealtimeSpec = Field(default_factory=RealtimeSpec, description="real-time pacing")
     events: list[EventSpec] = Field(default_factory=list, description="timed events on the plant, the "
                                                                       "measurements or the commands")
     known_deviations: dict[str, str] = Field(

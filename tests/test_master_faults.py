@@ -194,3 +194,38 @@ def test_non_zip_plant_fmu(tmp_path):
     assert rc == 2, err
     assert len(err) == 1 and err[0].startswith(f"cosim: error: {bad}: not a readable FMU (zip) archive")
     assert not out.exists()  # nothing written, nothing half-written
+
+
+def test_paced_run_equals_the_unpaced_run_bit_for_bit(probe_fmu, tmp_path):
+    from test_master_semantics import IndexController, _scenario
+
+    sc = _scenario(probe_fmu, 1, stop=0.04)
+    run_one(sc, "idx", lambda: IndexController(0.001), tmp_path / "free", progress=False)
+    paced = sc.model_copy(update={"realtime": sc.realtime.model_copy(update={"enabled": True, "rtf": 2.0})})
+    res = run_one(paced, "idx", lambda: IndexController(0.001), tmp_path / "paced", progress=False)
+    a = (tmp_path / "free" / "probe" / "idx" / "timeseries.csv").read_bytes()
+    b = (tmp_path / "paced" / "probe" / "idx" / "timeseries.csv").read_bytes()
+    assert a == b
+    rt = json.loads((res.directory / "manifest.json").read_text())["realtime"]
+    assert rt["steps"] == 41 and rt["lateness_max_us"] >= rt["lateness_p99_us"] >= rt["lateness_p50_us"] >= 0
+    assert rt["achieved_rtf"] == pytest.approx(2.0, rel=0.5)  # paced: far from the unpaced speed
+
+
+def test_overrun_abort_is_a_fault_with_results_kept(probe_fmu, tmp_path):
+    from test_master_semantics import IndexController, _scenario
+
+    class Slow(IndexController):
+        def step(self, t, meas):
+            if round(t * 1000) == 20:
+                import time
+                time.sleep(0.4)
+            return super().step(t, meas)
+
+    sc = _scenario(probe_fmu, 0, stop=0.04)
+    sc = sc.model_copy(update={"realtime": sc.realtime.model_copy(update={"enabled": True, "overrun": "abort",
+                                                                       "miss_after_s": 0.2})})
+    with pytest.raises(SimulationFault, match=r"real time: the send at t=0\.021 s was \d+ µs late \(more than 200000 µs"):
+        run_one(sc, "idx", lambda: Slow(0.001), tmp_path, progress=False)
+    man = json.loads((tmp_path / "probe" / "idx" / "manifest.json").read_text())
+    assert man["complete"] is False and man["realtime"]["deadline_misses"] == 1
+    assert len(read_timeseries(tmp_path / "probe" / "idx" / "timeseries.csv")["time"]) == 21
