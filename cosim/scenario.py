@@ -398,6 +398,104 @@ class RecordSpec(_Strict):
                                      description="further FMU variables to record, by their FMU name")
 
 
+class DropoutSpec(_Strict):
+    """Samples lost on the way to the controller, which then holds the last value it received."""
+
+    probability: float = Field(0.0, ge=0, lt=1, description="chance that a sample is lost (independent per sample)")
+    windows: list[tuple[float, float]] = Field(default_factory=list,
+                                               description="[t_from, t_to) time windows [s] in which every sample is lost")
+
+
+class SensorModel(_Strict):
+    """One measured signal's sensor, applied in this order: bias + drift·(t − t0), Gaussian noise,
+    saturation, quantisation, transport delay, dropouts (docs/master.md, "Sensor models"). SI units."""
+
+    bias: float = Field(0.0, description="constant offset")
+    drift: float = Field(0.0, description="offset growing linearly in time, per second")
+    noise_std: float = Field(0.0, ge=0, description="standard deviation of white Gaussian noise")
+    saturation: tuple[float, float] | None = Field(None, description="[lo, hi]: the sensor's range")
+    quantization: float | None = Field(None, gt=0, description="resolution: values are multiples of it")
+    delay_samples: int = Field(0, ge=0, le=10000, description="transport delay in samples")
+    dropout: DropoutSpec | None = Field(None, description="lost samples, held at the last value")
+
+    _fin = field_validator("bias", "drift", "noise_std")(_finite)
+
+
+class EstimatorSpec(_Strict):
+    """How the controller's process estimates v and a from the sampled y (controller/estimators.py)."""
+
+    kind: Literal["levant", "finite_difference"] = Field(
+        "levant", description="levant: Levant's robust exact differentiator of order 2; "
+                              "finite_difference: backward differences through first-order low-pass filters")
+    L: float = Field(100.0, gt=0, description="levant: Lipschitz bound of d3y/dt3 [m/s3]")
+    substeps: int = Field(10, ge=1, le=1000, description="levant: Euler sub-steps per sample")
+    cutoff_Hz: float = Field(100.0, gt=0, description="finite_difference: cut-off of each low-pass [Hz]")
+
+
+class SensorsSpec(_Strict):
+    """What the controller measures and through which sensors."""
+
+    measured: list[Literal["y", "v", "a", "p_P", "p_N", "T_P", "T_N"]] | None = Field(
+        None, description="signals read from the plant; [y, p_P, p_N] (without v and a) makes the "
+                          "controller's process estimate v and a from y (default: all seven)")
+    estimator: EstimatorSpec = Field(default_factory=EstimatorSpec, description="used when v and a are not measured")
+    signals: dict[Literal["y", "v", "a", "p_P", "p_N", "T_P", "T_N"], SensorModel] = Field(
+        default_factory=dict, description="sensor model per measured signal")
+
+    @model_validator(mode="after")
+    def _measured(self):
+        if self.measured is not None:
+            if "y" not in self.measured:
+                raise ValueError("measured: y must be measured")
+            if ("v" in self.measured) != ("a" in self.measured):
+                raise ValueError("measured: give both v and a, or neither (then both are estimated)")
+            lacking = [n for n in self.signals if n not in self.measured]
+            if lacking:
+                raise ValueError(f"signals: {', '.join(lacking)} not measured")
+        return self
+
+
+class RealtimeSpec(_Strict):
+    """Pace the run to the wall clock (docs/master.md, "Real-time pacing")."""
+
+    enabled: bool = Field(False, description="pace each send to the controller to an absolute deadline")
+    rtf: float = Field(1.0, gt=0, description="real-time factor: simulated seconds per wall second")
+    overrun: Literal["continue", "abort"] = Field("continue", description="a deadline miss is counted "
+                                                                          "(continue) or stops the run (abort)")
+    miss_after_s: float | None = Field(None, gt=0, description="lateness that makes a miss (default h/(2 rtf))")
+
+
+class EventSpec(_Strict):
+    """A timed event on the exchange (docs/master.md, "Events"): at ``at`` the ``target`` is set to
+    ``value``, biased by it, ramped by it over ``duration``, or reset to its own value."""
+
+    at: float = Field(..., description="time [s]; applied at the first communication point t_k >= at")
+    target: str = Field(..., pattern=r"^(plant|measurement|command)\.[^\s]+$",
+                        description="plant.<FMU input or tunable parameter, or canonical parameter>, "
+                                    "measurement.<y|v|a|p_P|p_N|T_P|T_N> (what the controller receives) "
+                                    "or command.<u_P|u_N> (what the plant receives)")
+    action: Literal["set", "bias", "ramp", "reset"] = Field(
+        ..., description="set: replace by value; bias: add value; ramp: add value*min(1, (t-at)/duration); "
+                         "reset: back to the target's own value (ends earlier events on it)")
+    value: Union[float, ParameterValue, None] = Field(
+        None, description="SI for measurement., command. and canonical plant parameters; for an FMU "
+                          "variable a bare number is in its unit, {value, unit} is converted")
+    duration: float | None = Field(None, gt=0, description="set/bias: how long the event lasts [s] "
+                                                           "(default: to the end); ramp: the ramp time (required)")
+
+    _fin = field_validator("at")(_finite)
+
+    @model_validator(mode="after")
+    def _fields(self):
+        if self.action == "reset" and self.value is not None:
+            raise ValueError("reset takes no value")
+        if self.action != "reset" and self.value is None:
+            raise ValueError(f"{self.action} needs a value")
+        if self.action == "ramp" and self.duration is None:
+            raise ValueError("ramp needs a duration")
+        return self
+
+
 class Scenario(_Strict):
     """One experiment."""
 
@@ -421,6 +519,11 @@ class Scenario(_Strict):
     metrics: MetricSettings = Field(default_factory=MetricSettings,
                                     description="convergence band and steady-state windows (docs/metrics.md)")
     record: RecordSpec = Field(default_factory=RecordSpec, description="what to record and write")
+    sensors: SensorsSpec = Field(default_factory=SensorsSpec, description="sensor models between "
+                                                                        "plant and controller (seeded by seed)")
+    realtime: RealtimeSpec = Field(default_factory=RealtimeSpec, description="real-time pacing")
+    events: list[EventSpec] = Field(default_factory=list, description="timed events on the plant, the "
+                                                                      "measurements or the commands")
     known_deviations: dict[str, str] = Field(
         default_factory=dict,
         description="acceptance criteria ('<controller>.<metric>') or paper claims (claim id) that are "
@@ -523,6 +626,14 @@ def parse_scenario(data: Any, source: str = "<scenario>", node=None, base_dir: P
         raise ScenarioError(f"{where}: {path}: {msg}{more}") from None
     _check_reference(sc, source, node)
     sc._base_dir = base_dir or Path(".")  # type: ignore[attr-defined]
+    sc._event_lines = [_line_of(node, ("events", i)) if node is not None else None  # type: ignore[attr-defined]
+                       for i in range(len(sc.events))]
+    for i, e in enumerate(sc.events):  # the rest of an event's checks needs the FMU (cosim/events.py)
+        if not (sc.time.start <= e.at <= sc.time.stop):
+            line = _line_of(node, ("events", i, "at")) if node is not None else None
+            where = f"{source}:{line}" if line else source
+            raise ScenarioError(f"{where}: events[{i}].at: {e.at:g} s is outside the run "
+                                f"[{sc.time.start:g}, {sc.time.stop:g}] s")
     return sc
 
 
