@@ -10,6 +10,10 @@ turns it into the chain of integrators z' = A z + B v + B beta (eq. 34), and v =
   sigma = s'' + zeta3 + 2 xi wn (s' + zeta2) + wn^2 (s + zeta1)                    (eq. 14)
        zeta1' = zeta2, zeta2' = zeta3, zeta3' = -v0,  zeta(0) = -z(0)  =>  sigma(0) = 0   (sec. II-B)
   v1 = -alpha sign(sigma)                                                          (eq. 17)
+       sampled as v1_k = -alpha sign(sigma_k) ("explicit", the paper), -alpha sat(sigma_k / phi)
+       ("boundary_layer"), or -alpha proj_[-1,1]((sigma_k + d_k) / (alpha g_h)) ("implicit",
+       backward Euler after Acary and Brogliato), g_h = h + lambda2 h^2/2 + lambda1 h^3/6 (see
+       one_step_sigma and docs/controller.md)
   gain condition  alpha > (C0 + |KM - 1| u0M + Delta + eta) / Km                   (eq. 20)
 
 Note on signs: section II-B gives zeta_r' = -u0, which is what makes sigma' = u1 + beta + ...
@@ -34,6 +38,10 @@ ISM_OUTPUTS = ("u_P", "u_N", "u", "s", "s_dot", "s_ddot", "sigma", "v0", "v1", "
                "chi_nom", "Gamma_nom", "y_d", "v_d", "a_d", "j_d")
 
 
+#: discrete-time implementations of the discontinuous term v1 (docs/controller.md)
+V1_LAWS = ("explicit", "boundary_layer", "implicit")
+
+
 class ISMDesignError(ValueError):
     pass
 
@@ -47,7 +55,9 @@ class ISMSettings:
     v0_feedback: "ideal" (default) evaluates eq. 35 on the ideal state z0 = -zeta, which equals the
     measured z on the sliding manifold; "measured" uses the measured z literally (see docs: under
     1 kHz sampling the chattering of s'' then leaks into zeta through the slow LQ loop and the
-    reference of the sliding manifold drifts)."""
+    reference of the sliding manifold drifts);
+    v1: how the sampled controller implements the discontinuous term -alpha Sgn(sigma):
+    "explicit" (default, the paper), "boundary_layer" (needs phi, m/s^2) or "implicit"."""
     tF: float = 0.2
     Q: list = field(default_factory=lambda: [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]])
     xi: float = 0.7
@@ -57,6 +67,8 @@ class ISMSettings:
     uncertainty: dict = field(default_factory=dict)
     u_limit: float = 1000.0
     v0_feedback: str = "ideal"
+    v1: str = "explicit"
+    phi: float | None = None
 
     @classmethod
     def from_dict(cls, d: dict | None) -> "ISMSettings":
@@ -79,6 +91,13 @@ class ISMSettings:
             raise ISMDesignError("settings.v0_feedback must be 'ideal' or 'measured'")
         if not float(s.alpha) >= 0:
             raise ISMDesignError("settings.alpha must be >= 0 (0 = finite-time LQ part only)")
+        if s.v1 not in V1_LAWS:
+            raise ISMDesignError(f"settings.v1 must be one of {', '.join(V1_LAWS)}, got {s.v1!r}")
+        if s.v1 == "boundary_layer":
+            if s.phi is None or not float(s.phi) > 0:
+                raise ISMDesignError("settings.phi (m/s^2, > 0) is required with v1: boundary_layer")
+        elif s.phi is not None:
+            raise ISMDesignError("settings.phi applies only to v1: boundary_layer")
         return s
 
 
@@ -276,6 +295,23 @@ def design_ism(model: ControlModel | dict | None = None, settings: dict | ISMSet
 
 
 # --------------------------------------------------------------------------- the discrete controller
+def one_step_sigma(h: float, lam1: float, lam2: float) -> tuple[float, float, float]:
+    """The sliding variable one sample ahead on the chain of integrators (34), zero-order hold.
+
+    With w = z + zeta, w''' = v + beta - v0 = v1 + beta (the controller holds v0 over the sample
+    and propagates zeta exactly with that same v0), and sigma = c w with c = [lam1, lam2, 1]
+    (eq. 14). Over one sample with v1 and beta held, w_{k+1} = exp(A h) w_k + [h^3/6, h^2/2, h]
+    (v1_k + beta_k), so
+
+        sigma_{k+1} = sigma_k + d_k + g_h (v1_k + beta_k),
+        d_k = c (exp(A h) - I) w_k = lam1 h w2 + (lam2 h + lam1 h^2/2) w3       (the drift),
+        g_h = h + lam2 h^2/2 + lam1 h^3/6     (s: the sensitivity of sigma_{k+1} to v1_k).
+
+    Returns (g_h, the coefficient of w2 in d_k, the coefficient of w3 in d_k)."""
+    g_h = h + lam2 * h * h / 2.0 + lam1 * h ** 3 / 6.0
+    return g_h, lam1 * h, lam2 * h + lam1 * h * h / 2.0
+
+
 def _mean_exp(A, h):
     """(1/h) int_0^h exp(A tau) dtau, by Van Loan: expm([[A, I], [0, 0]] h) = [[e^{Ah}, int], [0, I]]."""
     n = A.shape[0]
@@ -321,6 +357,8 @@ class ISMController:
         self._ideal = st.v0_feedback == "ideal"
         self._lam1 = st.omega_n ** 2
         self._lam2 = 2.0 * st.xi * st.omega_n
+        self._law = st.v1
+        self._g_h, self._d2, self._d3 = one_step_sigma(self.h, self._lam1, self._lam2)
         self._Gamma_floor = 1e-6 * abs(self.model.Gamma(*(2 * [self.model.equilibrium_pressure()]), 0.0, 1.0))
         self.reset()
 
@@ -372,9 +410,22 @@ class ISMController:
         else:                                       # t > tF: -B^T M z, sample-averaged
             r = self._r_post
             v0 = r[0] * x1 + r[1] * x2 + r[2] * x3
-        v1 = -self.settings.alpha * (1.0 if sigma > 0 else (-1.0 if sigma < 0 else 0.0))  # eq. 17
+        v1 = self._v1(sigma, s_dot + z2, s_ddot + z3)
         self.v0_prev = v0
         return sigma, v0, v1
+
+    def _v1(self, sigma: float, w2: float, w3: float) -> float:
+        """The discontinuous term -alpha Sgn(sigma) (eq. 17) as sampled by settings.v1; w = z + zeta."""
+        alpha = self.settings.alpha
+        if self._law == "explicit":               # -alpha sign(sigma_k), sign(0) = 0
+            return -alpha * (1.0 if sigma > 0 else (-1.0 if sigma < 0 else 0.0))
+        if self._law == "boundary_layer":         # -alpha sat(sigma_k / phi)
+            x = sigma / self.settings.phi
+        else:                                     # implicit: the predicted sigma_{k+1} is 0 when
+            if alpha == 0.0:                      # |sigma_k + d_k| <= alpha g_h, else -alpha sign
+                return 0.0
+            x = (sigma + self._d2 * w2 + self._d3 * w3) / (alpha * self._g_h)
+        return -alpha * (1.0 if x > 1.0 else (-1.0 if x < -1.0 else x))
 
     def step(self, t: float, meas):
         """meas = [y, v, a, p_P, p_N, ...] (SI) -> tuple aligned with ISM_OUTPUTS."""

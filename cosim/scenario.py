@@ -172,6 +172,19 @@ class ISMSettings(_Strict):
     v0_feedback: Literal["ideal", "measured"] = Field(
         "ideal", description="evaluate v0 (eq. 35) on the ideal state z0 = -ζ (equal to z on the sliding "
                              "manifold) or on the measured z (docs/controller.md)")
+    v1: Literal["explicit", "boundary_layer", "implicit"] = Field(
+        "explicit", description="sampled discontinuous term: 'explicit' -α·sign(σ_k) (the paper), "
+                                "'boundary_layer' -α·sat(σ_k/φ), 'implicit' -α·proj[-1,1]((σ_k + d_k)/(α·g_h)) "
+                                "(backward Euler, docs/controller.md)")
+    phi: float | None = Field(None, gt=0, description="boundary-layer width φ of v1: boundary_layer, in units of σ, m/s2")
+
+    @model_validator(mode="after")
+    def _phi(self):
+        if self.v1 == "boundary_layer" and self.phi is None:
+            raise ValueError("v1: boundary_layer needs phi (the boundary-layer width in sigma, m/s2)")
+        if self.v1 != "boundary_layer" and self.phi is not None:
+            raise ValueError("phi applies only to v1: boundary_layer")
+        return self
 
     @field_validator("Q")
     @classmethod
@@ -184,6 +197,8 @@ class ISMSettings(_Strict):
         d = self.model_dump(mode="json")
         d["bounds"] = {k: v for k, v in d["bounds"].items() if v is not None}
         d["uncertainty"] = {k: v for k, v in d["uncertainty"].items() if v is not None}
+        if d["phi"] is None:
+            del d["phi"]
         return d
 
 

@@ -189,3 +189,61 @@ def test_controller_output_is_finite_for_odd_inputs(model):
                  [-0.03, -3.0, -1e4, 9e5, 0.5e5, 293, 293]):
         out = ctl.step(len(meas) * 1e-3, meas)
         assert np.isfinite(out).all() and abs(out[2]) <= 1000.0
+
+
+def kicked_chain(model, law, kick, steps=6, h=1e-3):
+    """Exact chain of integrators (34): the controller starts on the manifold (sigma_0 = 0); a
+    disturbance beta = kick acts during the first sample only, then none. -> sigma_k, k = 0..steps."""
+    ctl = make(model, h=h, v1=law)
+    beta = lambda t: kick if t < h else 0.0                     # noqa: E731
+    return chain(ctl, beta, T=steps * h, h=h, nsub=1)[:, 1]
+
+
+def test_one_step_sigma_is_the_zoh_sensitivity_of_sigma():
+    """g_h and the drift d_k of one_step_sigma against the closed-form step of the chain."""
+    from controller.ism import one_step_sigma
+    h, lam1, lam2 = 1e-3, 190.0 ** 2, 2 * 0.7 * 190.0
+    g_h, d2, d3 = one_step_sigma(h, lam1, lam2)
+    assert g_h == pytest.approx(h + lam2 * h ** 2 / 2 + lam1 * h ** 3 / 6)
+    c = np.array([lam1, lam2, 1.0])
+    E = np.array([[1, h, h * h / 2], [0, 1, h], [0, 0, 1]])
+    G = np.array([h ** 3 / 6, h * h / 2, h])
+    w = np.array([2e-4, -3e-3, 0.7])
+    for v1 in (0.0, 1.0, -250.0):
+        assert c @ (E @ w + G * v1) == pytest.approx(c @ w + d2 * w[1] + d3 * w[2] + g_h * v1, rel=1e-12)
+
+
+def test_implicit_brings_sigma_to_zero_in_one_step_and_explicit_does_not(model):
+    h, alpha = 1e-3, 1e5
+    imp = kicked_chain(model, "implicit", kick=2e4)
+    exp = kicked_chain(model, "explicit", kick=2e4)
+    assert imp[0] == exp[0] == 0.0
+    s1 = imp[1]
+    assert exp[1] == pytest.approx(s1) and 0.1 * alpha * h < abs(s1) < alpha * h   # inside alpha g_h
+    assert np.abs(imp[2:]).max() < 1e-9 * abs(s1)               # zero one sample later, and stays
+    assert abs(exp[2]) > 0.5 * abs(s1)                          # the sign law overshoots the manifold
+    assert np.abs(exp[2:]).min() > 0.1 * abs(s1)                # ... and chatters around it
+
+
+def test_implicit_outside_its_band_saturates_then_reaches_zero(model):
+    """|sigma| > alpha g_h: v1 = -alpha sign(sigma) (saturated) while the prediction does not fit the
+    band, so |sigma| falls by about alpha g_h a sample; then it is zero, in finitely many samples."""
+    h, alpha = 1e-3, 1e5
+    sig = kicked_chain(model, "implicit", kick=3.5 * alpha, steps=10)
+    assert abs(sig[1]) > 3 * alpha * h
+    zero = np.nonzero(np.abs(sig) < 1e-9 * abs(sig[1]))[0]
+    k = int(zero[zero > 1][0])
+    assert 3 <= k <= 9
+    assert np.all(np.diff(np.abs(sig[1:k + 1])) < 0)            # monotone, no sign change before
+    assert np.all(np.sign(sig[1:k]) == np.sign(sig[1]))
+    assert np.abs(sig[k:]).max() < 1e-9 * abs(sig[1])
+
+
+def test_boundary_layer_is_a_saturated_linear_law(model):
+    ctl = make(model, v1="boundary_layer", phi=50.0, alpha=1e5)
+    assert ctl._v1(25.0, 0.0, 0.0) == pytest.approx(-0.5e5)
+    assert ctl._v1(-80.0, 0.0, 0.0) == pytest.approx(1e5)
+    with pytest.raises(ISMDesignError, match="phi"):
+        ISMSettings.from_dict({"v1": "boundary_layer"})
+    with pytest.raises(ISMDesignError, match="v1 must be one of"):
+        ISMSettings.from_dict({"v1": "sign"})
