@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CosimError, SimulationFault
+from .metrics import deviation_check
 from .recording import read_timeseries, sanitize, utc_now, write_json_atomic
 
 # The paper's published results (its Figures 3 and 6; DESIGN.md). None: not given.
@@ -30,35 +31,76 @@ def _fmt(v, scale=1.0, digits=3):
     return f"{v * scale:.{digits}g}" if abs(v * scale) >= 1e-3 or v == 0 else f"{v * scale:.2e}"
 
 
-def paper_claims(rows: list[dict], known: dict[str, str] | None = None) -> list[dict]:
-    """The paper's cross-case claims, checked when both of its cases were run."""
+# The paper's cross-case claims (its Fig. 3 and 6; DESIGN.md), each a measured quantity and the sign
+# that makes it hold, so that a known deviation of a claim is a bounded value like any other.
+# id -> (claim, quantity, unit, scale to display, "> 0" or "< 0")
+CLAIMS = {
+    "cf_overshoot_grows_with_mass": (
+        "CF overshoot grows with the mass (0.8 -> 1.8 kg)",
+        "CF overshoot at 1.8 kg minus at 0.8 kg", "percentage points", 1.0, "> 0"),
+    "ism_steady_state_error_less_sensitive_to_mass": (
+        "ISM's steady-state error changes less with the mass than CF's",
+        "abs(change of ISM's steady-state max error) minus abs(change of CF's)", "mm", 1e3, "< 0"),
+    "ism_steady_state_error_below_cf_at_high_mass": (
+        "At 1.8 kg, ISM's steady-state error is below CF's (paper: 0.3 against 0.65 mm)",
+        "ISM's steady-state max error minus CF's, at 1.8 kg", "mm", 1e3, "< 0"),
+}
+
+
+def claim_quantities(m: dict) -> dict[str, float]:
+    """The measured quantity of each claim from the metrics m[(paper_case, controller)]."""
+    ss = lambda case, c: m[(case, c)]["steady_state_max_error_m"]  # noqa: E731
+    return {
+        "cf_overshoot_grows_with_mass":
+            m[("robustness_mass", "CF")]["overshoot_percent"] - m[("nominal", "CF")]["overshoot_percent"],
+        "ism_steady_state_error_less_sensitive_to_mass":
+            abs(ss("robustness_mass", "ISM") - ss("nominal", "ISM")) - abs(ss("robustness_mass", "CF") - ss("nominal", "CF")),
+        "ism_steady_state_error_below_cf_at_high_mass": ss("robustness_mass", "ISM") - ss("robustness_mass", "CF"),
+    }
+
+
+def paper_claims(rows: list[dict], known: dict | None = None) -> list[dict]:
+    """The paper's cross-case claims, checked when both of its cases were run. ``known``: claim id ->
+    its known deviation (an accepted value of the claim's quantity, with a tolerance)."""
     known = known or {}
     by = {(r["paper_case"], r["controller"]): r for r in rows if r.get("paper_case")}
     need = [("nominal", "CF"), ("robustness_mass", "CF"), ("nominal", "ISM"), ("robustness_mass", "ISM")]
     if not all(k in by and by[k]["complete"] for k in need):
         return []
-    m = {k: by[k]["metrics"] for k in need}
-    cf_os = (m[("nominal", "CF")]["overshoot_percent"], m[("robustness_mass", "CF")]["overshoot_percent"])
-    d_ism = abs(m[("robustness_mass", "ISM")]["steady_state_max_error_m"] - m[("nominal", "ISM")]["steady_state_max_error_m"])
-    d_cf = abs(m[("robustness_mass", "CF")]["steady_state_max_error_m"] - m[("nominal", "CF")]["steady_state_max_error_m"])
-    claims = [
-        {"id": "cf_overshoot_grows_with_mass", "claim": "CF overshoot grows with the mass (0.8 -> 1.8 kg)",
-         "evidence": f"{cf_os[0]:.2f} % -> {cf_os[1]:.2f} %", "passed": bool(cf_os[1] > cf_os[0])},
-        {"id": "ism_steady_state_error_less_sensitive_to_mass",
-         "claim": "ISM's steady-state error changes less with the mass than CF's",
-         "evidence": f"change ISM {d_ism * 1e3:.3f} mm vs CF {d_cf * 1e3:.3f} mm", "passed": bool(d_ism < d_cf)},
-    ]
-    for c in claims:
-        c["known_deviation"] = known.get(c["id"])
+    q = claim_quantities({k: by[k]["metrics"] for k in need})
+    claims = []
+    for cid, (text, quantity, unit, scale, rule) in CLAIMS.items():
+        v = q[cid]
+        passed = bool(v > 0) if rule == "> 0" else bool(v < 0)
+        dev = deviation_check(v, known[cid]) if cid in known else None
+        claims.append({"id": cid, "claim": text, "quantity": quantity, "unit": unit, "value": v,
+                       "scale": scale, "holds_when": rule, "passed": passed,
+                       "evidence": f"{quantity}: {v * scale:+.3g} {unit} (holds when {rule})",
+                       "deviation": dev, "gate": dev["within"] if dev else passed})
     return claims
 
 
-def _verdict(item) -> str:
-    if item["passed"]:
-        return "pass" + (" (listed as a known deviation, but holds now)" if item.get("known_deviation") else "")
-    if item.get("known_deviation"):
-        return f"FAIL — known deviation ({item['known_deviation']})"
-    return "**FAIL**"
+def _band(dev, scale: float = 1.0) -> str:
+    if dev is None:
+        return "—"
+    if math.isnan(dev["value"]):
+        return "NaN (does not converge)"
+    return f"{_fmt(dev['value'], scale, 4)} ± {_fmt(dev['tolerance'], scale, 3)}"
+
+
+def _verdict(item, scale: float = 1.0) -> str:
+    dev = item.get("deviation")
+    if dev is None:
+        return "pass" if item["passed"] else "**FAIL**"
+    link = f"[{dev['reason']}]({dev['evidence']})"
+    if dev["within"]:
+        head = "pass" if item["passed"] else "FAIL of the paper's claim, within the accepted band"
+        return f"{head} — {link}"
+    where = "below" if math.isfinite(item["value"] or math.nan) and item["value"] < dev["low"] else "above"
+    if math.isnan(dev["value"]) or not math.isfinite(item["value"] or math.nan):
+        where = "outside"
+    return (f"**FAIL**: {where} the accepted band {_band(dev, scale)} — update the accepted value "
+            f"only with new evidence ({link})")
 
 
 def check_reference(run_dir: Path, ref_dir: Path) -> dict:
@@ -97,6 +139,7 @@ def compare(paths: list[str], overrides: list[str], out: Path, reference: str | 
     names = [s.name for s in scenarios]
     if len(set(names)) != len(names):
         raise CosimError("compare: two scenarios have the same name; results would overwrite each other")
+    claim_devs = _claim_deviations(scenarios)
     rows, faults = [], []
     for sc in scenarios:
         try:
@@ -120,22 +163,35 @@ def compare(paths: list[str], overrides: list[str], out: Path, reference: str | 
             if save_reference_dir and res.complete:
                 save_reference(res.directory, Path(save_reference_dir) / sc.name / spec.name)
             rows.append(row)
-    known = {k: v for sc in scenarios for k, v in sc.known_deviations.items()}
-    claims = paper_claims(rows, known)
+    claims = paper_claims(rows, claim_devs)
     out.mkdir(parents=True, exist_ok=True)
     figures = _figures(scenarios, rows, out)
-    ok = lambda c: c["passed"] or bool(c.get("known_deviation"))  # noqa: E731
-    passed = all(r["complete"] for r in rows) and all(ok(c) for r in rows for c in r["criteria"]) \
-        and all(ok(c) for c in claims) and all(r.get("reference", {"passed": True})["passed"] for r in rows)
-    n_known = sum(1 for r in rows for c in r["criteria"] if not c["passed"] and c.get("known_deviation")) + \
-        sum(1 for c in claims if not c["passed"] and c.get("known_deviation"))
-    doc = {"generated_utc": utc_now(), "scenarios": paths, "passed": passed, "known_deviations_failing": n_known,
+    passed = all(r["complete"] for r in rows) and all(c["gate"] for r in rows for c in r["criteria"]) \
+        and all(c["gate"] for c in claims) and all(r.get("reference", {"passed": True})["passed"] for r in rows)
+    checks = [c for r in rows for c in r["criteria"]] + claims
+    n_known = sum(1 for c in checks if c.get("deviation"))
+    n_out = sum(1 for c in checks if c.get("deviation") and not c["deviation"]["within"])
+    doc = {"generated_utc": utc_now(), "scenarios": paths, "passed": passed,
+           "known_deviations": n_known, "known_deviations_outside_band": n_out,
            "rows": rows,
            "paper_claims": claims, "figures": [str(f.relative_to(out)) for f in figures]}
     write_json_atomic(out / "comparison.json", sanitize(doc))
-    (out / "report.md").write_text(_report(rows, claims, figures, out, passed, faults, n_known))
+    (out / "report.md").write_text(_report(rows, claims, figures, out, passed, faults, n_known, n_out))
     print(f"report: {out / 'report.md'}  ({'PASS' if passed else 'FAIL'})")
     return 0 if passed else 1
+
+
+def _claim_deviations(scenarios) -> dict:
+    """claim id -> its known deviation, from whichever scenario lists it (the same value if several)."""
+    out = {}
+    for sc in scenarios:
+        for k, v in sc.known_deviations.items():
+            if k in CLAIMS:
+                if k in out and out[k] != v:
+                    raise CosimError(f"compare: known_deviations.{k} differs between the scenarios; "
+                                     "a paper claim has one accepted value")
+                out[k] = v
+    return out
 
 
 def _figures(scenarios, rows, out: Path) -> list[Path]:
@@ -160,12 +216,13 @@ def _figures(scenarios, rows, out: Path) -> list[Path]:
     return figs
 
 
-def _report(rows, claims, figures, out: Path, passed: bool, faults, n_known: int = 0) -> str:
+def _report(rows, claims, figures, out: Path, passed: bool, faults, n_known: int = 0, n_out: int = 0) -> str:
     L = [f"# ISM vs classical feedback: comparison report — {'PASS' if passed else 'FAIL'}", ""]
     if n_known:
-        L += [f"> **{n_known} checks of the paper's claims fail on our plant.** The scenarios list them as "
-              "known deviations, with the evidence in docs/reproduction.md: they are reported as failing "
-              "below and do not fail the gate; any other failure does.", ""]
+        L += [f"> **{n_known} checks of the paper's claims are known deviations on our plant**: each is an "
+              "accepted, measured value with a tolerance, and its evidence (docs/reproduction.md). Such a "
+              "check passes the gate only while the measured value stays within its band, in either "
+              f"direction. {n_out} of them are outside their band now.", ""]
     L += ["Our co-simulation (plant FMU + controllers in their own processes) beside the paper's "
           "published results (Girin et al., CDC 2006, Fig. 3 and Fig. 6).", ""]
     L += ["| scenario | controller | convergence [s] (paper) | overshoot [%] (paper) | "
@@ -175,10 +232,11 @@ def _report(rows, claims, figures, out: Path, passed: bool, faults, n_known: int
         m = r["metrics"]
         p = PAPER.get((r.get("paper_case"), r["controller"]), {})
         crit = r["criteria"]
-        n_kd = sum(1 for c in crit if not c["passed"] and c.get("known_deviation"))
+        n_acc = sum(1 for c in crit if c["gate"] and not c["passed"])
+        n_fail = sum(1 for c in crit if not c["gate"])
         cstat = "incomplete" if not r["complete"] else (
-            f"{sum(c['passed'] for c in crit)}/{len(crit)} pass" + (f", {n_kd} known dev." if n_kd else "")
-            if crit else "none")
+            f"{sum(c['passed'] for c in crit)}/{len(crit)} hold" + (f", {n_acc} accepted deviation(s)" if n_acc else "")
+            + (f", **{n_fail} FAIL**" if n_fail else "") if crit else "none")
 
         def both(key, scale=1.0):
             ours = _fmt(m.get(key), scale)
@@ -187,18 +245,22 @@ def _report(rows, claims, figures, out: Path, passed: bool, faults, n_known: int
         L.append(f"| {r['scenario']} | {r['controller']} | {both('convergence_time_s')} | "
                  f"{both('overshoot_percent')} | {both('steady_state_max_error_m', 1e3)} | "
                  f"{_fmt(m.get('rms_error_m'), 1e3)} | {_fmt(m.get('max_abs_u_V'))} | {prange} | {cstat} |")
-    L += ["", "## Acceptance criteria", "", "| scenario | controller | metric | value | bound | result |",
-          "|---|---|---|---|---|---|"]
+    L += ["", "## Acceptance criteria", "",
+          "Values in SI units (s, %, m, V, Pa). *accepted* is the band of a known deviation.", "",
+          "| scenario | controller | metric | value | bound | accepted | result |",
+          "|---|---|---|---|---|---|---|"]
     for r in rows:
         if not r["complete"]:
-            L.append(f"| {r['scenario']} | {r['controller']} | (run) | — | complete | **FAIL**: {r['error']} |")
+            L.append(f"| {r['scenario']} | {r['controller']} | (run) | — | complete | — | **FAIL**: {r['error']} |")
         for c in r["criteria"]:
             L.append(f"| {r['scenario']} | {r['controller']} | {c['metric']} | {_fmt(c['value'], 1, 4)} | "
-                     f"{c['bound']} | {_verdict(c)} |")
+                     f"{c['bound']} | {_band(c.get('deviation'))} | {_verdict(c)} |")
     if claims:
-        L += ["", "## The paper's claims across cases", "", "| claim | evidence | result |", "|---|---|---|"]
+        L += ["", "## The paper's claims across cases", "",
+              "| claim | measured quantity | value | holds when | accepted | result |", "|---|---|---|---|---|---|"]
         for c in claims:
-            L.append(f"| {c['claim']} | {c['evidence']} | {_verdict(c)} |")
+            L.append(f"| {c['claim']} | {c['quantity']} [{c['unit']}] | {_fmt(c['value'], c['scale'], 4)} | "
+                     f"{c['holds_when']} | {_band(c.get('deviation'), c['scale'])} | {_verdict(c, c['scale'])} |")
     refs = [r for r in rows if "reference" in r]
     if refs:
         L += ["", "## Regression against stored reference time series", "",
@@ -207,6 +269,9 @@ def _report(rows, claims, figures, out: Path, passed: bool, faults, n_known: int
             ref = r["reference"]
             if ref["status"] == "missing":
                 L.append(f"| {r['scenario']} | {r['controller']} | — | reference missing: {ref['file']} | — | **FAIL** |")
+            elif ref["status"] == "no common signal":
+                L.append(f"| {r['scenario']} | {r['controller']} | — | no common signal in {ref['file']} "
+                         f"(expected some of {', '.join(ref['expected'])}) | — | **FAIL** |")
             for sig, s in ref["signals"].items():
                 L.append(f"| {r['scenario']} | {r['controller']} | {sig} | {s['max_deviation']:.3g} | "
                          f"{s['band']:.3g} | {'pass' if s['passed'] else '**FAIL**'} |")

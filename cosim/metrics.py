@@ -66,6 +66,38 @@ def u_total_variation_per_second(t: np.ndarray, u: np.ndarray) -> float:
     return float(np.abs(np.diff(u)).sum() / dur)
 
 
+#: output chattering: the cut-off of the high-pass filter applied to e on the holds, Hz
+CHATTER_CUTOFF_HZ = 50.0
+
+
+def output_chattering_rms(t: np.ndarray, e: np.ndarray, windows: list[tuple[float, float]],
+                          cutoff_Hz: float = CHATTER_CUTOFF_HZ) -> float:
+    """RMS of e high-passed above ``cutoff_Hz`` on the steady-state windows, m.
+
+    Each window is filtered on its own (zero-phase 4th-order Butterworth high-pass, scipy's
+    sosfiltfilt), so that the steps between holds do not leak in; the RMS is taken over all the
+    filtered samples of all windows. NaN when no window holds enough samples to filter, or the
+    sampling does not resolve the cut-off (sampling frequency <= 2 cut-off)."""
+    from scipy.signal import butter, sosfiltfilt
+
+    parts = []
+    for a, b in windows:
+        m = (t >= a - 1e-12) & (t <= b + 1e-12)
+        tt, ee = t[m], e[m]
+        if tt.size < 2:
+            continue
+        fs = (tt.size - 1) / (tt[-1] - tt[0])
+        if fs <= 2.0 * cutoff_Hz:
+            return math.nan
+        sos = butter(4, cutoff_Hz, btype="highpass", fs=fs, output="sos")
+        if tt.size <= 3 * (2 * len(sos) + 1):        # sosfiltfilt's edge padding
+            continue
+        parts.append(sosfiltfilt(sos, ee))
+    if not parts:
+        return math.nan
+    return float(np.sqrt(np.mean(np.square(np.concatenate(parts)))))
+
+
 def compute_metrics(data: dict[str, np.ndarray], *, band: float, t_conv_end: float,
                     windows: list[tuple[float, float]], wall_time_s: float) -> dict[str, float]:
     """All metrics of DESIGN.md from a recorded run (arrays keyed by column name)."""
@@ -79,6 +111,7 @@ def compute_metrics(data: dict[str, np.ndarray], *, band: float, t_conv_end: flo
         "rms_error_m": rms_error(e),
         "max_abs_u_V": max_abs_u(data["u_P"], data["u_N"]),
         "u_total_variation_V": u_total_variation_per_second(t, data["u_P"]),
+        "e_chattering_rms_m": output_chattering_rms(t, e, windows),
         "pressure_min_Pa": float(pressures.min()),
         "pressure_max_Pa": float(pressures.max()),
         "wall_time_s": float(wall_time_s),
@@ -86,9 +119,29 @@ def compute_metrics(data: dict[str, np.ndarray], *, band: float, t_conv_end: flo
     }
 
 
-def check_criteria(metrics: dict[str, float], criteria: dict, known: dict[str, str] | None = None) -> list[dict]:
+def deviation_check(value, dev) -> dict:
+    """A known deviation (an accepted value with a tolerance: cosim.scenario.KnownDeviation or its
+    dict) against the measured ``value``: the band and whether the value lies in it. An accepted NaN
+    ("does not converge") holds only while the value is NaN."""
+    d = dev if isinstance(dev, dict) else dev.model_dump()
+    acc, tol = float(d["value"]), float(d["tolerance"])
+    v = math.nan if value is None else float(value)
+    if math.isnan(acc):
+        within = math.isnan(v)
+    else:
+        within = math.isfinite(v) and acc - tol <= v <= acc + tol
+    return {"value": acc, "tolerance": tol, "low": acc - tol, "high": acc + tol,
+            "reason": d["reason"], "evidence": d["evidence"], "within": bool(within)}
+
+
+def check_criteria(metrics: dict[str, float], criteria: dict, known: dict | None = None) -> list[dict]:
     """Evaluate acceptance criteria {metric: Criterion(min, max)}; NaN fails any bound.
-    ``known`` maps a metric to the reason it is a documented, known deviation (reported, not gating)."""
+
+    ``known`` maps a metric to its known deviation (cosim.scenario.KnownDeviation): the value
+    accepted instead, with a tolerance. Each result has ``passed`` (the bound holds), ``deviation``
+    (deviation_check, or None) and ``gate``: with a deviation, whether the value lies within its band
+    (in either direction: a value that moved back inside the bound fails too, so the accepted value
+    gets updated); without one, ``passed``."""
     known = known or {}
     out = []
     for name, crit in criteria.items():
@@ -103,7 +156,8 @@ def check_criteria(metrics: dict[str, float], criteria: dict, known: dict[str, s
             bound.append(f">= {crit.min:g}")
         if crit.max is not None:
             bound.append(f"<= {crit.max:g}")
+        dev = deviation_check(value, known[name]) if name in known else None
         out.append({"metric": name, "value": value, "min": crit.min, "max": crit.max,
-                    "bound": " and ".join(bound), "passed": bool(ok),
-                    "known_deviation": known.get(name)})
+                    "bound": " and ".join(bound), "passed": bool(ok), "deviation": dev,
+                    "gate": dev["within"] if dev else bool(ok)})
     return out

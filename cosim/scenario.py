@@ -27,11 +27,12 @@ from .errors import ScenarioError
 
 METRIC_NAMES = (
     "convergence_time_s", "overshoot_percent", "steady_state_max_error_m", "rms_error_m",
-    "max_abs_u_V", "u_total_variation_V", "pressure_min_Pa", "pressure_max_Pa",
+    "max_abs_u_V", "u_total_variation_V", "e_chattering_rms_m", "pressure_min_Pa", "pressure_max_Pa",
     "wall_time_s", "realtime_factor",
 )
 MetricName = Literal[METRIC_NAMES]  # type: ignore[valid-type]
-PAPER_CLAIM_IDS = ("cf_overshoot_grows_with_mass", "ism_steady_state_error_less_sensitive_to_mass")
+PAPER_CLAIM_IDS = ("cf_overshoot_grows_with_mass", "ism_steady_state_error_less_sensitive_to_mass",
+                   "ism_steady_state_error_below_cf_at_high_mass")
 
 
 class _Strict(BaseModel):
@@ -290,6 +291,31 @@ class Criterion(_Strict):
         return self
 
 
+class KnownDeviation(_Strict):
+    """A criterion (or a paper claim) known not to hold on this plant: the value accepted instead, as
+    measured, with a tolerance. The gate fails when the measured value leaves
+    [value - tolerance, value + tolerance], in either direction (docs/scenarios.md)."""
+
+    value: float = Field(..., description="the accepted measured value, in the metric's unit (SI; % for "
+                                          "overshoot), or the claim's measured quantity. '.nan' only for "
+                                          "convergence_time_s: 'does not converge' (fails once it does)")
+    tolerance: float = Field(..., ge=0, description="half-width of the accepted band, same unit")
+    reason: str = Field(..., min_length=1, description="why the claim does not hold here, in one line")
+    evidence: str = Field(..., pattern=r"^docs/[A-Za-z0-9_./-]+\.md#[a-z0-9-]+$",
+                          description="where the evidence is: docs/<page>.md#<section-anchor>")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _not_bare(cls, v):
+        if isinstance(v, str):
+            raise ValueError("a known deviation is an accepted, measured value: give {value, tolerance, "
+                             "reason, evidence}, not a bare string")
+        return v
+
+    def band(self) -> tuple[float, float]:
+        return self.value - self.tolerance, self.value + self.tolerance
+
+
 class ControllerSpec(_Strict):
     """One controller to evaluate. Exactly one of ``ism``, ``cf`` or ``fmu``."""
 
@@ -436,22 +462,27 @@ class Scenario(_Strict):
     metrics: MetricSettings = Field(default_factory=MetricSettings,
                                     description="convergence band and steady-state windows (docs/metrics.md)")
     record: RecordSpec = Field(default_factory=RecordSpec, description="what to record and write")
-    known_deviations: dict[str, str] = Field(
+    known_deviations: dict[str, KnownDeviation] = Field(
         default_factory=dict,
-        description="acceptance criteria ('<controller>.<metric>') or paper claims (claim id) that are "
-                    "known not to hold on this plant, each with the reason (a docs reference). They are "
-                    "still evaluated and reported as failing, but do not fail 'cosim compare'")
+        description="acceptance criteria ('<controller>.<metric>') or paper claims (claim id) known not "
+                    "to hold on this plant, each with the value accepted instead (measured), a tolerance, "
+                    "the reason and the evidence. 'cosim compare' fails when the value leaves its band")
 
     @model_validator(mode="after")
     def _known(self):
-        for key in self.known_deviations:
-            if key in PAPER_CLAIM_IDS:
-                continue
-            ctrl, _, metric = key.partition(".")
-            spec = next((c for c in self.controllers if c.name == ctrl), None)
-            if spec is None or metric not in spec.criteria:
-                raise ValueError(f"known_deviations: '{key}' is neither '<controller>.<metric>' of a "
-                                 f"criterion in this scenario nor a paper claim ({', '.join(PAPER_CLAIM_IDS)})")
+        for key, dev in self.known_deviations.items():
+            metric = None
+            if key not in PAPER_CLAIM_IDS:
+                ctrl, _, metric = key.partition(".")
+                spec = next((c for c in self.controllers if c.name == ctrl), None)
+                if spec is None or metric not in spec.criteria:
+                    raise ValueError(f"known_deviations: '{key}' is neither '<controller>.<metric>' of a "
+                                     f"criterion in this scenario nor a paper claim ({', '.join(PAPER_CLAIM_IDS)})")
+            if not math.isfinite(dev.value) and not (metric == "convergence_time_s" and math.isnan(dev.value)):
+                raise ValueError(f"known_deviations: '{key}': value must be a finite number "
+                                 "(.nan is accepted only for convergence_time_s: 'does not converge')")
+            if not math.isfinite(dev.tolerance):
+                raise ValueError(f"known_deviations: '{key}': tolerance must be finite")
         return self
 
     @model_validator(mode="after")
@@ -506,12 +537,21 @@ def _line_of(node, loc) -> int | None:
     return line
 
 
+def _model_names(cls=BaseModel) -> set[str]:
+    out = set()
+    for sub in cls.__subclasses__():
+        out |= {sub.__name__} | _model_names(sub)
+    return out
+
+
 def _clean_loc(loc) -> tuple:
-    """Drop pydantic's union/discriminator tags (e.g. 'float', 'ParameterValue', 'step')."""
+    """Drop pydantic's union/discriminator tags (e.g. 'float', 'ParameterValue', 'step'); keep user
+    keys that merely start with a capital (plant.parameters.M, known_deviations.ISM.overshoot_percent)."""
     out = []
+    tags = _model_names()
     for part in loc:
         if isinstance(part, str) and (part in ("float", "int", "str", "dict[str,any]", "function-after")
-                                      or part[:1].isupper() or part.startswith(("function", "union"))):
+                                      or part in tags or part.startswith(("function", "union"))):
             continue
         out.append(part)
     return tuple(out)

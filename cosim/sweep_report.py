@@ -16,6 +16,7 @@ import numpy as np
 SCALE = {  # metric -> (factor, unit label) for display
     "convergence_time_s": (1.0, "s"), "overshoot_percent": (1.0, "%"), "steady_state_max_error_m": (1e3, "mm"),
     "rms_error_m": (1e3, "mm"), "max_abs_u_V": (1.0, "V"), "u_total_variation_V": (1.0, "V/s"),
+    "e_chattering_rms_m": (1e3, "mm"),
     "pressure_min_Pa": (1e-5, "bar"), "pressure_max_Pa": (1e-5, "bar"), "wall_time_s": (1.0, "s"),
     "realtime_factor": (1.0, "x"),
 }
