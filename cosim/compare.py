@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CosimError, SimulationFault
-from .metrics import deviation_check
+from .metrics import CHATTER_CUTOFF_HZ, deviation_check
 from .recording import read_timeseries, sanitize, utc_now, write_json_atomic
 
 # The paper's published results (its Figures 3 and 6; DESIGN.md). None: not given.
@@ -94,11 +94,11 @@ def _verdict(item, scale: float = 1.0) -> str:
         return "pass" if item["passed"] else "**FAIL**"
     link = f"[{dev['reason']}]({dev['evidence']})"
     if dev["within"]:
-        head = "pass" if item["passed"] else "FAIL of the paper's claim, within the accepted band"
+        head = "pass" if item["passed"] else "fails its bound; accepted: within the band"
         return f"{head} — {link}"
-    where = "below" if math.isfinite(item["value"] or math.nan) and item["value"] < dev["low"] else "above"
-    if math.isnan(dev["value"]) or not math.isfinite(item["value"] or math.nan):
-        where = "outside"
+    v = math.nan if item["value"] is None else float(item["value"])
+    where = "outside" if math.isnan(dev["value"]) or not math.isfinite(v) else (
+        "below" if v < dev["low"] else "above")
     return (f"**FAIL**: {where} the accepted band {_band(dev, scale)} — update the accepted value "
             f"only with new evidence ({link})")
 
@@ -119,6 +119,9 @@ def check_reference(run_dir: Path, ref_dir: Path) -> dict:
         passed = dev <= band
         ok &= passed
         out[sig] = {"max_deviation": dev, "band": band, "passed": passed}
+    if not out:  # nothing compared is no evidence of agreement
+        return {"status": "no common signal", "file": str(ref_file), "passed": False, "signals": {},
+                "expected": sorted(REFERENCE_BANDS)}
     return {"status": "compared", "file": str(ref_file), "passed": bool(ok), "signals": out}
 
 
@@ -135,7 +138,9 @@ def compare(paths: list[str], overrides: list[str], out: Path, reference: str | 
     from .api import run_scenario
     from .scenario import load_scenario
 
-    scenarios = [load_scenario(p, overrides) for p in paths]  # all inputs checked before any run
+    scenarios = []  # all inputs checked before any run; a sweep file is a study of its grid points
+    for p in paths:
+        scenarios += study_scenarios(p, overrides) if is_sweep_file(p) else [load_scenario(p, overrides)]
     names = [s.name for s in scenarios]
     if len(set(names)) != len(names):
         raise CosimError("compare: two scenarios have the same name; results would overwrite each other")
@@ -164,6 +169,7 @@ def compare(paths: list[str], overrides: list[str], out: Path, reference: str | 
                 save_reference(res.directory, Path(save_reference_dir) / sc.name / spec.name)
             rows.append(row)
     claims = paper_claims(rows, claim_devs)
+    sclaims = study_claims(scenarios, rows)
     out.mkdir(parents=True, exist_ok=True)
     figures = _figures(scenarios, rows, out)
     passed = all(r["complete"] for r in rows) and all(c["gate"] for r in rows for c in r["criteria"]) \
@@ -174,9 +180,10 @@ def compare(paths: list[str], overrides: list[str], out: Path, reference: str | 
     doc = {"generated_utc": utc_now(), "scenarios": paths, "passed": passed,
            "known_deviations": n_known, "known_deviations_outside_band": n_out,
            "rows": rows,
-           "paper_claims": claims, "figures": [str(f.relative_to(out)) for f in figures]}
+           "paper_claims": claims, "study_claims": sclaims, "figures": [str(f.relative_to(out)) for f in figures]}
     write_json_atomic(out / "comparison.json", sanitize(doc))
-    (out / "report.md").write_text(_report(rows, claims, figures, out, passed, faults, n_known, n_out))
+    (out / "report.md").write_text(_report(rows, claims, figures, out, passed, faults, n_known, n_out,
+                                           _study_section(scenarios, rows, sclaims)))
     print(f"report: {out / 'report.md'}  ({'PASS' if passed else 'FAIL'})")
     return 0 if passed else 1
 
@@ -195,7 +202,7 @@ def _claim_deviations(scenarios) -> dict:
 
 
 def _figures(scenarios, rows, out: Path) -> list[Path]:
-    from .plots import fig_position, fig_pressures, fig_summary, fig_voltages
+    from .plots import fig_chattering, fig_position, fig_pressures, fig_summary, fig_voltages
 
     figs = []
     for sc in scenarios:
@@ -211,12 +218,15 @@ def _figures(scenarios, rows, out: Path) -> list[Path]:
         figs.append(fig_position(runs, out / f"{sc.name}_position.png", f"{sc.name}: position and error"))
         figs.append(fig_pressures(runs, out / f"{sc.name}_pressures.png", f"{sc.name}: pressures and force"))
         figs.append(fig_voltages(runs, out / f"{sc.name}_voltages.png", f"{sc.name}: voltages"))
+        if hasattr(sc, "_study"):
+            figs.append(fig_chattering(runs, out / f"{sc.name}_u_e.png", f"{sc.name}: error and input"))
     if any(r["metrics"] for r in rows):
         figs.append(fig_summary(rows, out / "summary_metrics.png"))
     return figs
 
 
-def _report(rows, claims, figures, out: Path, passed: bool, faults, n_known: int = 0, n_out: int = 0) -> str:
+def _report(rows, claims, figures, out: Path, passed: bool, faults, n_known: int = 0, n_out: int = 0,
+            study: list[str] | None = None) -> str:
     L = [f"# ISM vs classical feedback: comparison report — {'PASS' if passed else 'FAIL'}", ""]
     if n_known:
         L += [f"> **{n_known} checks of the paper's claims are known deviations on our plant**: each is an "
@@ -245,6 +255,7 @@ def _report(rows, claims, figures, out: Path, passed: bool, faults, n_known: int
         L.append(f"| {r['scenario']} | {r['controller']} | {both('convergence_time_s')} | "
                  f"{both('overshoot_percent')} | {both('steady_state_max_error_m', 1e3)} | "
                  f"{_fmt(m.get('rms_error_m'), 1e3)} | {_fmt(m.get('max_abs_u_V'))} | {prange} | {cstat} |")
+    L += study or []
     L += ["", "## Acceptance criteria", "",
           "Values in SI units (s, %, m, V, Pa). *accepted* is the band of a known deviation.", "",
           "| scenario | controller | metric | value | bound | accepted | result |",
@@ -284,3 +295,135 @@ def _report(rows, claims, figures, out: Path, passed: bool, faults, n_known: int
     L += ["Metric definitions: docs/metrics.md. Where and why our figures differ from the paper's: "
           "docs/reproduction.md.", ""]
     return "\n".join(L)
+
+
+# -- studies: a sweep file given to `cosim compare` --------------------------------------------------
+
+def is_sweep_file(path) -> bool:
+    """A sweep file (docs/sweeps.md) rather than a scenario: it names a base and parameters."""
+    from .scenario import load_yaml
+
+    _, data, _ = load_yaml(Path(path))
+    return isinstance(data, dict) and "base" in data and "parameters" in data
+
+
+def study_scenarios(path, overrides: list[str]) -> list:
+    """The scenarios of a study: each grid point of the sweep file, with every controller of its
+    base (or those it names), as one scenario named <sweep>.<param><value>_... Random parameters are
+    a campaign's (cosim sweep), not a side-by-side study."""
+    from .scenario import parse_scenario, scenario_hash
+    from .sweep import load_sweep
+
+    sw = load_sweep(path, overrides)
+    rand = [k for k, p in sw.spec.parameters.items() if p.random]
+    if rand:
+        raise CosimError(f"{path}: compare takes grid or list parameters only ({', '.join(rand)} is random): "
+                         "run a Monte Carlo campaign with 'cosim sweep'")
+    out, seen = [], set()
+    for t in sw.tasks:
+        if t.point in seen:
+            continue
+        seen.add(t.point)
+        label = "_".join(f"{k.split('.')[-1]}{v:g}" if isinstance(v, float) else f"{k.split('.')[-1]}{v}"
+                         for k, v in t.params.items())
+        data = dict(t.data, name=f"{sw.name}.{label}")
+        data["controllers"] = [c for c in data["controllers"] if c.get("name") in sw.controllers]
+        sc = parse_scenario(data, f"{path}: point {t.point} ({label})", None, base_dir=Path(t.base_dir))
+        sc._source = str(path)  # type: ignore[attr-defined]
+        sc._sha256 = scenario_hash(sc)  # type: ignore[attr-defined]
+        sc._study = {"name": sw.name, "point": t.point, "params": dict(t.params)}  # type: ignore[attr-defined]
+        out.append(sc)
+    return out
+
+
+STUDY_COLUMNS = [("convergence_time_s", "convergence [s]", 1.0), ("overshoot_percent", "overshoot [%]", 1.0),
+                 ("steady_state_max_error_m", "steady-state max error [mm]", 1e3),
+                 ("max_abs_u_V", "max abs u [V]", 1.0), ("u_total_variation_V", "input TV [V/s]", 1.0),
+                 ("e_chattering_rms_m", "output chattering [µm]", 1e6)]
+
+MASS_CASE = {0.8: "nominal", 1.8: "robustness_mass"}   # the paper's cases, by the plant's mass
+
+
+def study_claims(scenarios, rows) -> list[dict]:
+    """Per sampling step and ISM implementation: which of the paper's claims it meets on both masses.
+
+    Needs a study over plant.parameters.M (0.8 and 1.8 kg) and time.step, with a CF controller and
+    an explicit ISM beside the others. Claims: convergence <= 0.21 s and overshoot <= 1 % at both
+    masses; steady-state max error within the paper's (0.18 mm at 0.8 kg, 0.3 mm at 1.8 kg); at
+    1.8 kg, below CF's; input total variation at least 5x below the explicit law's; |u| <= 10 V."""
+    pts = {sc.name: sc._study["params"] for sc in scenarios if hasattr(sc, "_study")}
+    if not pts or not all({"plant.parameters.M", "time.step"} <= set(p) for p in pts.values()):
+        return []
+    specs = {c.name: c for sc in scenarios if sc.name in pts for c in sc.controllers}
+    cf = next((n for n, c in specs.items() if c.kind == "cf"), None)
+    ism = [n for n, c in specs.items() if c.kind == "ism"]
+    explicit = next((n for n in ism if specs[n].ism.v1 == "explicit"), None)
+    m = {}
+    for r in rows:
+        if r["scenario"] in pts and r["complete"]:
+            p = pts[r["scenario"]]
+            m[(float(p["time.step"]), float(p["plant.parameters.M"]), r["controller"])] = r["metrics"]
+    out = []
+    for h in sorted({k[0] for k in m}, reverse=True):
+        for name in ism:
+            get = lambda M, key, c=name: (m.get((h, M, c)) or {}).get(key)  # noqa: E731
+            checks = {}
+            for M, case in MASS_CASE.items():
+                conv, os_, ss = get(M, "convergence_time_s"), get(M, "overshoot_percent"), get(M, "steady_state_max_error_m")
+                checks[f"convergence <= 0.21 s at {M:g} kg"] = (conv, conv is not None and conv <= 0.21)
+                checks[f"overshoot <= 1 % at {M:g} kg"] = (os_, os_ is not None and os_ <= 1.0)
+                lim = PAPER[(case, "ISM")]["steady_state_max_error_m"]
+                checks[f"steady-state error <= {lim * 1e3:g} mm at {M:g} kg"] = (ss, ss is not None and ss <= lim)
+            ss_i, ss_c = get(1.8, "steady_state_max_error_m"), get(1.8, "steady_state_max_error_m", cf)
+            checks["steady-state error below CF's at 1.8 kg"] = (
+                None if ss_i is None or ss_c is None else ss_i - ss_c, ss_i is not None and ss_c is not None and ss_i < ss_c)
+            if explicit and name != explicit:
+                ratios = [get(M, "u_total_variation_V", explicit) / get(M, "u_total_variation_V")
+                          for M in MASS_CASE if get(M, "u_total_variation_V") and get(M, "u_total_variation_V", explicit)]
+                checks["input TV >= 5x below the explicit law's"] = (min(ratios) if ratios else None,
+                                                                     bool(ratios) and min(ratios) >= 5.0)
+            u = [get(M, "max_abs_u_V") for M in MASS_CASE]
+            checks["max abs u <= 10 V"] = (max((x for x in u if x is not None), default=None),
+                                            all(x is not None and x <= 10.0 for x in u))
+            out.append({"h": h, "controller": name, "v1": specs[name].ism.v1,
+                        "checks": {k: {"value": v, "met": bool(ok)} for k, (v, ok) in checks.items()}})
+    return out
+
+
+def _study_section(scenarios, rows, sclaims) -> list[str]:
+    pts = {sc.name: sc._study["params"] for sc in scenarios if hasattr(sc, "_study")}
+    if not pts:
+        return []
+    keys = list(next(iter(pts.values())))
+    L = ["", "## Side by side", "",
+         "Per run: the paper's metrics, the input chattering (total variation of u per second) and the "
+         f"output chattering (RMS of e on the holds, high-passed above {CHATTER_CUTOFF_HZ:g} Hz); "
+         "definitions in docs/metrics.md.", "",
+         "| " + " | ".join(keys) + " | controller | " + " | ".join(c[1] for c in STUDY_COLUMNS) + " |",
+         "|" + "---|" * (len(keys) + 1 + len(STUDY_COLUMNS))]
+    for r in rows:
+        if r["scenario"] not in pts:
+            continue
+        p = pts[r["scenario"]]
+        cells = [_fmt(r["metrics"].get(k), s, 4) if r["metrics"] else "—" for k, _, s in STUDY_COLUMNS]
+        L.append("| " + " | ".join(f"{p[k]:g}" if isinstance(p[k], float) else str(p[k]) for k in keys)
+                 + f" | {r['controller']} | " + " | ".join(cells) + " |")
+    if sclaims:
+        names = list(dict.fromkeys(n for c in sclaims for n in c["checks"]))
+        for h in dict.fromkeys(c["h"] for c in sclaims):
+            L += ["", f"### The paper's claims at h = {h * 1e3:g} ms", "",
+                  "| claim | " + " | ".join(f"{c['controller']} (v1: {c['v1']})" for c in sclaims if c["h"] == h) + " |",
+                  "|---|" + "---|" * sum(1 for c in sclaims if c["h"] == h)]
+            for n in names:
+                cells = []
+                for c in (c for c in sclaims if c["h"] == h):
+                    x = c["checks"].get(n)
+                    if x is None:
+                        cells.append("—")
+                        continue
+                    v = x["value"]
+                    shown = "—" if v is None else (f"{v * 1e3:.3g} mm" if "error" in n else
+                                                   f"{v:.3g}x" if "TV" in n else f"{v:.3g}")
+                    cells.append(("meets" if x["met"] else "**misses**") + f" ({shown})")
+                L.append(f"| {n} | " + " | ".join(cells) + " |")
+    return L

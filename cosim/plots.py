@@ -106,3 +106,29 @@ def fig_summary(rows: list[dict], path: Path) -> Path:
         ax.grid(axis="y", alpha=0.3)
     axes[0].legend(fontsize=8)
     return _save(fig, path)
+
+
+def fig_chattering(runs: dict[str, dict], path: Path, title: str = "", hold: tuple[float, float] = (0.475, 0.65)) -> Path:
+    """e(t) and u(t) of several runs overlaid: over the whole run (left) and zoomed on one hold
+    (right), where the chattering of the sampled discontinuous term shows."""
+    fig, axes = plt.subplots(2, 2, figsize=(12, 6.5), sharex="col",
+                             gridspec_kw={"left": 0.07, "right": 0.98, "top": 0.92, "bottom": 0.08,
+                                          "hspace": 0.12, "wspace": 0.18})
+    for i, (name, d) in enumerate(runs.items()):
+        c = _COLORS[i % len(_COLORS)]
+        t = d["time"]
+        z = (t >= hold[0]) & (t <= hold[1])
+        axes[0, 0].plot(t, d["e"] * 1e3, color=c, lw=0.9, label=name)
+        axes[1, 0].plot(t, d["u_P"], color=c, lw=0.7, label=name)
+        axes[0, 1].plot(t[z], d["e"][z] * 1e3, color=c, lw=0.9, label=name)
+        axes[1, 1].plot(t[z], d["u_P"][z], color=c, lw=0.7, label=name)
+    axes[0, 0].set_ylabel("error e = y - y_d [mm]")
+    axes[1, 0].set_ylabel("u = u_P [V]")
+    axes[1, 0].set_xlabel("time [s]")
+    axes[1, 1].set_xlabel(f"time [s] (hold {hold[0]:g}-{hold[1]:g} s)")
+    for a in axes.flat:
+        a.grid(alpha=0.3)
+    axes[1, 0].set_ylim(-25, 25)
+    axes[0, 0].legend(loc="best", fontsize=8)
+    fig.suptitle(title or "Tracking error and input, overlaid", fontsize=10)
+    return _save(fig, path)

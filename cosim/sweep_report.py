@@ -196,12 +196,7 @@ def summary_markdown(sw, result, df, rates, figs) -> str:
                          + " | ".join(cells) + " |")
         lines += ["", "Bounds: " + "; ".join(
             f"{c}: " + ", ".join(f"{m} {_bound(b)}" for m, b in cr.items()) for c, cr in sw.criteria.items() if cr)]
-        known = {k: v for k, v in (sw.base_data.get("known_deviations") or {}).items()
-                 if k.partition(".")[0] in sw.criteria}
-        if known:
-            lines += ["", "The base scenario lists these criteria as known deviations of the paper's claims on "
-                          "this plant (docs/reproduction.md); their pass rates are shown as measured:", ""]
-            lines += [f"- `{k}`: {v}" for k, v in known.items()]
+        lines += _known_deviation_lines(sw, df)
     else:
         lines.append("The base scenario gives no acceptance criteria.")
     # metric statistics
@@ -231,6 +226,34 @@ def summary_markdown(sw, result, df, rates, figs) -> str:
         lines += [f"![{p.stem}](figures/{p.name})" for p in figs]
     lines += ["", "Per-run results: `runs.csv` (one row per run), `runs/<key>/` (time series, metrics, manifest).", ""]
     return "\n".join(lines)
+
+
+def _known_deviation_lines(sw, df) -> list[str]:
+    """The base scenario's known deviations: each an accepted value with a tolerance, measured on the
+    base scenario. The pass rates above are the bounds as measured; this table gives, per deviation,
+    the share of runs whose value stays within the accepted band: a run outside it is not excused."""
+    from .metrics import deviation_check
+
+    known = {k: v for k, v in (sw.base_data.get("known_deviations") or {}).items()
+             if k.partition(".")[0] in sw.criteria}
+    if not known:
+        return []
+    ok = df[df["status"] == "ok"]
+    lines = ["", "The base scenario accepts these values where the paper's claims do not hold on its plant "
+                 "(docs/reproduction.md). They were measured on the base scenario; a run of the sweep counts as "
+                 "within only when its value lies in the band (NaN only where NaN is accepted):", "",
+             "| criterion | accepted | runs within the band | reason |", "|---|---|---:|---|"]
+    for key, dev in known.items():
+        ctrl, _, metric = key.partition(".")
+        d = ok[ok["controller"] == ctrl]
+        vals = d[metric].to_numpy(float) if metric in d else np.array([])
+        within = [deviation_check(v, dev)["within"] for v in vals]
+        acc = float(dev["value"])
+        band = "NaN (does not converge)" if math.isnan(acc) else \
+            f"{_fmt(acc, metric)} ± {_fmt(float(dev['tolerance']), metric)} {SCALE.get(metric, (1, ''))[1]}"
+        rate = f"{sum(within)}/{len(within)}" if within else "–"
+        lines.append(f"| `{key}` | {band} | {rate} | [{dev['reason']}]({dev['evidence']}) |")
+    return lines
 
 
 def _pct(v) -> str:
