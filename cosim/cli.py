@@ -81,9 +81,14 @@ def _parser() -> argparse.ArgumentParser:
     d = sub.add_parser("design", help="print the computed controller designs of a scenario",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
                        epilog="examples:\n  cosim design scenarios/nominal.yaml\n"
-                              "  cosim design scenarios/nominal.yaml --json --set controllers.CF.cf.overshoot_percent=10")
+                              "  cosim design scenarios/nominal.yaml --json --set controllers.CF.cf.overshoot_percent=10\n"
+                              "  cosim design scenarios/nominal.yaml --feasibility --set plant.parameters.M=1.8")
     scen(d)
     d.add_argument("--json", action="store_true", help="machine-readable output")
+    d.add_argument("--feasibility", action="store_true",
+                   help="instead of the designs: the input and mass flows the reference needs (the design "
+                        "model inverted along it) beside the plant valve's capacity at the pressures met, "
+                        "and whether +-u_max can follow it at all (docs/reproduction.md#valve-capacity)")
 
     i = sub.add_parser("inspect", help="show an FMU's version, kinds, variables, units and capabilities",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -213,6 +218,17 @@ def cmd_design(args) -> int:
     from .api import design_scenario
 
     sc = _load(args)
+    if args.feasibility:
+        from .feasibility import feasibility, format_feasibility
+
+        r = feasibility(sc)
+        if args.json:
+            from .recording import sanitize
+
+            print(json.dumps(sanitize({k: v for k, v in r.items() if k != "series"}), indent=2))
+        else:
+            print(format_feasibility(sc.name, r))
+        return 0
     designs = design_scenario(sc)
     if args.json:
         from .recording import sanitize

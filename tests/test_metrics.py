@@ -62,3 +62,31 @@ def test_criteria_pass_fail_and_nan():
     res = m.check_criteria({"overshoot_percent": 0.5, "convergence_time_s": math.nan},
                            {"overshoot_percent": Criterion(max=1.0), "convergence_time_s": Criterion(max=0.21)})
     assert [r["passed"] for r in res] == [True, False]
+
+
+def test_output_chattering_of_a_sine_on_a_slow_drift():
+    """RMS of e high-passed above 50 Hz on the holds: a 250 Hz sine of amplitude A rides on an offset
+    and a 2 Hz drift, which the filter removes: A / sqrt(2). A 5 Hz sine alone gives ~0."""
+    from cosim.metrics import output_chattering_rms
+
+    t = np.arange(0.0, 1.0 + 1e-9, 1e-3)
+    A = 2e-5
+    e = 3e-4 + 1e-3 * np.sin(2 * np.pi * 2.0 * t) + A * np.sin(2 * np.pi * 250.0 * t)
+    windows = [(0.25, 0.30), (0.475, 0.65), (0.825, 1.0)]
+    assert output_chattering_rms(t, e, windows) == pytest.approx(A / np.sqrt(2), rel=0.03)
+    slow = 1e-3 * np.sin(2 * np.pi * 5.0 * t)
+    assert output_chattering_rms(t, slow, windows) < 1e-3 * 1e-3   # 1 mm at 5 Hz: below 1 um
+    # the cut-off must be resolved: sampled at 80 Hz, a 50 Hz high-pass has no meaning
+    assert np.isnan(output_chattering_rms(t[::12], e[::12], windows))
+    assert np.isnan(output_chattering_rms(t, e, [(2.0, 3.0)]))
+
+
+def test_deviation_check_band_in_both_directions():
+    from cosim.metrics import deviation_check
+
+    dev = {"value": 7.35, "tolerance": 0.1, "reason": "r", "evidence": "docs/x.md#y"}
+    assert deviation_check(7.4, dev)["within"]
+    assert not deviation_check(7.5, dev)["within"] and not deviation_check(7.2, dev)["within"]
+    assert not deviation_check(float("nan"), dev)["within"]
+    nan_dev = dict(dev, value=float("nan"), tolerance=0.0)
+    assert deviation_check(None, nan_dev)["within"] and not deviation_check(0.2, nan_dev)["within"]
