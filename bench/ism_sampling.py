@@ -4,8 +4,9 @@
 
 The plant here is the control model itself (eq. 29: no valve dynamics, no friction, no thermal
 effects, exact flow polynomials), integrated with RK4 at 20 sub-steps per sample. Whatever error
-remains is therefore due to sampling the discontinuous part v1 = -alpha sign(sigma) at h, not to
-any difference between the models. It prints the steady-state max error over the paper's hold
+remains is therefore due to sampling the discontinuous part v1 at h, not to any difference between the
+models. The explicit law v1 = -alpha sign(sigma_k) is run at several alpha, the implicit one
+(docs/controller.md) at the paper's. It prints the steady-state max error over the paper's hold
 windows and the convergence metrics for the paper's alpha and for smaller ones, at h = 1 ms (the
 paper's sampling) and h = 0.1 ms.
 """
@@ -21,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def run(alpha: float, h: float, M_plant: float = 0.8, T_end: float = 0.3):
+def run(alpha: float, h: float, M_plant: float = 0.8, T_end: float = 0.3, v1: str = "explicit"):
     from controller.ism import ISMController
     from controller.model import ControlModel
     from cosim.controllers import controller_config
@@ -32,7 +33,7 @@ def run(alpha: float, h: float, M_plant: float = 0.8, T_end: float = 0.3):
     cfg = controller_config(sc, sc.controllers[0])
     model = ControlModel.from_dict(cfg["model"])
     plant = ControlModel.from_dict({**cfg["model"], "M": M_plant})
-    settings = dict(cfg["settings"], alpha=alpha)
+    settings = dict(cfg["settings"], alpha=alpha, v1=v1)
     ctl = ISMController(model, "paper", settings, h=h)
     p0 = model.equilibrium_pressure()
     x = np.array([p0, p0, 0.0, 0.0])
@@ -61,12 +62,13 @@ def run(alpha: float, h: float, M_plant: float = 0.8, T_end: float = 0.3):
 
 def main() -> int:
     print("ISM against its own design model (eq. 29), tF = 0.2 s, xi = 0.7, omega_n = 190 rad/s")
-    print(f"{'h [ms]':>7} {'alpha':>8} {'M plant':>8} {'max |e| 0.25-0.30 s [mm]':>26} {'conv. (2 % band) [s]':>21} {'overshoot [%]':>14}")
-    for h in (1e-3, 1e-4):
-        for alpha in (1e5, 3e4, 1e4):
-            for M in (0.8, 1.8):
-                err, tc, os_ = run(alpha, h, M)
-                print(f"{h * 1e3:7.1f} {alpha:8.0e} {M:8.1f} {err * 1e3:26.3f} {tc:21.3f} {os_:14.2f}")
+    print(f"{'v1':>9} {'h [ms]':>7} {'alpha':>8} {'M plant':>8} {'max |e| 0.25-0.30 s [mm]':>26} {'conv. (2 % band) [s]':>21} {'overshoot [%]':>14}")
+    for v1 in ("explicit", "implicit"):
+        for h in (1e-3, 1e-4):
+            for alpha in ((1e5, 3e4, 1e4) if v1 == "explicit" else (1e5,)):
+                for M in (0.8, 1.8):
+                    err, tc, os_ = run(alpha, h, M, v1=v1)
+                    print(f"{v1:>9} {h * 1e3:7.1f} {alpha:8.0e} {M:8.1f} {err * 1e3:26.4f} {tc:21.3f} {os_:14.2f}")
     return 0
 
 
