@@ -27,7 +27,8 @@ controllers:
 """
 
 
-SHIPPED = [p for p in sorted((ROOT / "scenarios").glob("*.yaml")) if not p.name.startswith("sweep")]
+SHIPPED = [p for p in sorted((ROOT / "scenarios").glob("*.yaml"))
+           if not p.name.startswith("sweep") and not p.read_text().count("\nbase: ")]  # sweep files
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
