@@ -27,11 +27,12 @@ from .errors import ScenarioError
 
 METRIC_NAMES = (
     "convergence_time_s", "overshoot_percent", "steady_state_max_error_m", "rms_error_m",
-    "max_abs_u_V", "u_total_variation_V", "pressure_min_Pa", "pressure_max_Pa",
+    "max_abs_u_V", "u_total_variation_V", "e_chattering_rms_m", "pressure_min_Pa", "pressure_max_Pa",
     "wall_time_s", "realtime_factor",
 )
 MetricName = Literal[METRIC_NAMES]  # type: ignore[valid-type]
-PAPER_CLAIM_IDS = ("cf_overshoot_grows_with_mass", "ism_steady_state_error_less_sensitive_to_mass")
+PAPER_CLAIM_IDS = ("cf_overshoot_grows_with_mass", "ism_steady_state_error_less_sensitive_to_mass",
+                   "ism_steady_state_error_below_cf_at_high_mass")
 
 
 class _Strict(BaseModel):
@@ -172,6 +173,19 @@ class ISMSettings(_Strict):
     v0_feedback: Literal["ideal", "measured"] = Field(
         "ideal", description="evaluate v0 (eq. 35) on the ideal state z0 = -ζ (equal to z on the sliding "
                              "manifold) or on the measured z (docs/controller.md)")
+    v1: Literal["explicit", "boundary_layer", "implicit"] = Field(
+        "explicit", description="sampled discontinuous term: 'explicit' -α·sign(σ_k) (the paper), "
+                                "'boundary_layer' -α·sat(σ_k/φ), 'implicit' -α·proj[-1,1]((σ_k + d_k)/(α·g_h)) "
+                                "(backward Euler, docs/controller.md)")
+    phi: float | None = Field(None, gt=0, description="boundary-layer width φ of v1: boundary_layer, in units of σ, m/s2")
+
+    @model_validator(mode="after")
+    def _phi(self):
+        if self.v1 == "boundary_layer" and self.phi is None:
+            raise ValueError("v1: boundary_layer needs phi (the boundary-layer width in sigma, m/s2)")
+        if self.v1 != "boundary_layer" and self.phi is not None:
+            raise ValueError("phi applies only to v1: boundary_layer")
+        return self
 
     @field_validator("Q")
     @classmethod
@@ -184,6 +198,8 @@ class ISMSettings(_Strict):
         d = self.model_dump(mode="json")
         d["bounds"] = {k: v for k, v in d["bounds"].items() if v is not None}
         d["uncertainty"] = {k: v for k, v in d["uncertainty"].items() if v is not None}
+        if d["phi"] is None:
+            del d["phi"]
         return d
 
 
@@ -273,6 +289,31 @@ class Criterion(_Strict):
         if self.min is not None and self.max is not None and self.min > self.max:
             raise ValueError("min must not exceed max")
         return self
+
+
+class KnownDeviation(_Strict):
+    """A criterion (or a paper claim) known not to hold on this plant: the value accepted instead, as
+    measured, with a tolerance. The gate fails when the measured value leaves
+    [value - tolerance, value + tolerance], in either direction (docs/scenarios.md)."""
+
+    value: float = Field(..., description="the accepted measured value, in the metric's unit (SI; % for "
+                                          "overshoot), or the claim's measured quantity. '.nan' only for "
+                                          "convergence_time_s: 'does not converge' (fails once it does)")
+    tolerance: float = Field(..., ge=0, description="half-width of the accepted band, same unit")
+    reason: str = Field(..., min_length=1, description="why the claim does not hold here, in one line")
+    evidence: str = Field(..., pattern=r"^docs/[A-Za-z0-9_./-]+\.md#[a-z0-9-]+$",
+                          description="where the evidence is: docs/<page>.md#<section-anchor>")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _not_bare(cls, v):
+        if isinstance(v, str):
+            raise ValueError("a known deviation is an accepted, measured value: give {value, tolerance, "
+                             "reason, evidence}, not a bare string")
+        return v
+
+    def band(self) -> tuple[float, float]:
+        return self.value - self.tolerance, self.value + self.tolerance
 
 
 class ControllerSpec(_Strict):
@@ -524,22 +565,27 @@ class Scenario(_Strict):
     realtime: RealtimeSpec = Field(default_factory=RealtimeSpec, description="real-time pacing")
     events: list[EventSpec] = Field(default_factory=list, description="timed events on the plant, the "
                                                                       "measurements or the commands")
-    known_deviations: dict[str, str] = Field(
+    known_deviations: dict[str, KnownDeviation] = Field(
         default_factory=dict,
-        description="acceptance criteria ('<controller>.<metric>') or paper claims (claim id) that are "
-                    "known not to hold on this plant, each with the reason (a docs reference). They are "
-                    "still evaluated and reported as failing, but do not fail 'cosim compare'")
+        description="acceptance criteria ('<controller>.<metric>') or paper claims (claim id) known not "
+                    "to hold on this plant, each with the value accepted instead (measured), a tolerance, "
+                    "the reason and the evidence. 'cosim compare' fails when the value leaves its band")
 
     @model_validator(mode="after")
     def _known(self):
-        for key in self.known_deviations:
-            if key in PAPER_CLAIM_IDS:
-                continue
-            ctrl, _, metric = key.partition(".")
-            spec = next((c for c in self.controllers if c.name == ctrl), None)
-            if spec is None or metric not in spec.criteria:
-                raise ValueError(f"known_deviations: '{key}' is neither '<controller>.<metric>' of a "
-                                 f"criterion in this scenario nor a paper claim ({', '.join(PAPER_CLAIM_IDS)})")
+        for key, dev in self.known_deviations.items():
+            metric = None
+            if key not in PAPER_CLAIM_IDS:
+                ctrl, _, metric = key.partition(".")
+                spec = next((c for c in self.controllers if c.name == ctrl), None)
+                if spec is None or metric not in spec.criteria:
+                    raise ValueError(f"known_deviations: '{key}' is neither '<controller>.<metric>' of a "
+                                     f"criterion in this scenario nor a paper claim ({', '.join(PAPER_CLAIM_IDS)})")
+            if not math.isfinite(dev.value) and not (metric == "convergence_time_s" and math.isnan(dev.value)):
+                raise ValueError(f"known_deviations: '{key}': value must be a finite number "
+                                 "(.nan is accepted only for convergence_time_s: 'does not converge')")
+            if not math.isfinite(dev.tolerance):
+                raise ValueError(f"known_deviations: '{key}': tolerance must be finite")
         return self
 
     @model_validator(mode="after")
@@ -594,12 +640,21 @@ def _line_of(node, loc) -> int | None:
     return line
 
 
+def _model_names(cls=BaseModel) -> set[str]:
+    out = set()
+    for sub in cls.__subclasses__():
+        out |= {sub.__name__} | _model_names(sub)
+    return out
+
+
 def _clean_loc(loc) -> tuple:
-    """Drop pydantic's union/discriminator tags (e.g. 'float', 'ParameterValue', 'step')."""
+    """Drop pydantic's union/discriminator tags (e.g. 'float', 'ParameterValue', 'step'); keep user
+    keys that merely start with a capital (plant.parameters.M, known_deviations.ISM.overshoot_percent)."""
     out = []
+    tags = _model_names()
     for part in loc:
         if isinstance(part, str) and (part in ("float", "int", "str", "dict[str,any]", "function-after")
-                                      or part[:1].isupper() or part.startswith(("function", "union"))):
+                                      or part in tags or part.startswith(("function", "union"))):
             continue
         out.append(part)
     return tuple(out)
