@@ -14,7 +14,22 @@ _GRID = {"left": 0.11, "right": 0.97, "top": 0.94, "bottom": 0.08, "hspace": 0.1
 _COLORS = ["tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown"]
 
 
+_MARKS: list[float] = []  # event times drawn on the figures run_figures makes (see mark_events)
+
+
+def mark_events(axes, times, label: bool = True) -> None:
+    """Draw each event time as a dotted vertical line on every axis (labelled on the first)."""
+    for j, ax in enumerate(axes):
+        for i, t in enumerate(times):
+            ax.axvline(t, color="0.35", ls=":", lw=1.0, zorder=0)
+            if label and j == 0:
+                ax.annotate(f"E{i}", (t, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -10),
+                            textcoords="offset points", fontsize=7, color="0.3")
+
+
 def _save(fig, path: Path) -> Path:
+    if _MARKS:
+        mark_events(fig.axes, _MARKS)
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
@@ -75,11 +90,16 @@ def fig_voltages(runs: dict[str, dict], path: Path, title: str = "") -> Path:
     return _save(fig, path)
 
 
-def run_figures(data: dict, out_dir: Path, title: str = "") -> list[Path]:
+def run_figures(data: dict, out_dir: Path, title: str = "", events=()) -> list[Path]:
+    """The paper's figures of one run; ``events``: times [s] drawn as markers (E0, E1, ...)."""
     runs = {title.split("/")[-1].strip() or "run": data}
-    return [fig_position(runs, out_dir / "fig3_position.png", title),
-            fig_pressures(runs, out_dir / "fig4_pressures.png", title),
-            fig_voltages(runs, out_dir / "fig5_voltages.png", title)]
+    _MARKS[:] = list(events)
+    try:
+        return [fig_position(runs, out_dir / "fig3_position.png", title),
+                fig_pressures(runs, out_dir / "fig4_pressures.png", title),
+                fig_voltages(runs, out_dir / "fig5_voltages.png", title)]
+    finally:
+        _MARKS.clear()
 
 
 def fig_summary(rows: list[dict], path: Path) -> Path:
@@ -105,4 +125,30 @@ def fig_summary(rows: list[dict], path: Path) -> Path:
         ax.set_title(label, fontsize=9)
         ax.grid(axis="y", alpha=0.3)
     axes[0].legend(fontsize=8)
+    return _save(fig, path)
+
+
+def fig_chattering(runs: dict[str, dict], path: Path, title: str = "", hold: tuple[float, float] = (0.475, 0.65)) -> Path:
+    """e(t) and u(t) of several runs overlaid: over the whole run (left) and zoomed on one hold
+    (right), where the chattering of the sampled discontinuous term shows."""
+    fig, axes = plt.subplots(2, 2, figsize=(12, 6.5), sharex="col",
+                             gridspec_kw={"left": 0.07, "right": 0.98, "top": 0.92, "bottom": 0.08,
+                                          "hspace": 0.12, "wspace": 0.18})
+    for i, (name, d) in enumerate(runs.items()):
+        c = _COLORS[i % len(_COLORS)]
+        t = d["time"]
+        z = (t >= hold[0]) & (t <= hold[1])
+        axes[0, 0].plot(t, d["e"] * 1e3, color=c, lw=0.9, label=name)
+        axes[1, 0].plot(t, d["u_P"], color=c, lw=0.7, label=name)
+        axes[0, 1].plot(t[z], d["e"][z] * 1e3, color=c, lw=0.9, label=name)
+        axes[1, 1].plot(t[z], d["u_P"][z], color=c, lw=0.7, label=name)
+    axes[0, 0].set_ylabel("error e = y - y_d [mm]")
+    axes[1, 0].set_ylabel("u = u_P [V]")
+    axes[1, 0].set_xlabel("time [s]")
+    axes[1, 1].set_xlabel(f"time [s] (hold {hold[0]:g}-{hold[1]:g} s)")
+    for a in axes.flat:
+        a.grid(alpha=0.3)
+    axes[1, 0].set_ylim(-25, 25)
+    axes[0, 0].legend(loc="best", fontsize=8)
+    fig.suptitle(title or "Tracking error and input, overlaid", fontsize=10)
     return _save(fig, path)

@@ -27,11 +27,12 @@ from .errors import ScenarioError
 
 METRIC_NAMES = (
     "convergence_time_s", "overshoot_percent", "steady_state_max_error_m", "rms_error_m",
-    "max_abs_u_V", "u_total_variation_V", "pressure_min_Pa", "pressure_max_Pa",
+    "max_abs_u_V", "u_total_variation_V", "e_chattering_rms_m", "pressure_min_Pa", "pressure_max_Pa",
     "wall_time_s", "realtime_factor",
 )
 MetricName = Literal[METRIC_NAMES]  # type: ignore[valid-type]
-PAPER_CLAIM_IDS = ("cf_overshoot_grows_with_mass", "ism_steady_state_error_less_sensitive_to_mass")
+PAPER_CLAIM_IDS = ("cf_overshoot_grows_with_mass", "ism_steady_state_error_less_sensitive_to_mass",
+                   "ism_steady_state_error_below_cf_at_high_mass")
 
 
 class _Strict(BaseModel):
@@ -172,6 +173,19 @@ class ISMSettings(_Strict):
     v0_feedback: Literal["ideal", "measured"] = Field(
         "ideal", description="evaluate v0 (eq. 35) on the ideal state z0 = -ζ (equal to z on the sliding "
                              "manifold) or on the measured z (docs/controller.md)")
+    v1: Literal["explicit", "boundary_layer", "implicit"] = Field(
+        "explicit", description="sampled discontinuous term: 'explicit' -α·sign(σ_k) (the paper), "
+                                "'boundary_layer' -α·sat(σ_k/φ), 'implicit' -α·proj[-1,1]((σ_k + d_k)/(α·g_h)) "
+                                "(backward Euler, docs/controller.md)")
+    phi: float | None = Field(None, gt=0, description="boundary-layer width φ of v1: boundary_layer, in units of σ, m/s2")
+
+    @model_validator(mode="after")
+    def _phi(self):
+        if self.v1 == "boundary_layer" and self.phi is None:
+            raise ValueError("v1: boundary_layer needs phi (the boundary-layer width in sigma, m/s2)")
+        if self.v1 != "boundary_layer" and self.phi is not None:
+            raise ValueError("phi applies only to v1: boundary_layer")
+        return self
 
     @field_validator("Q")
     @classmethod
@@ -184,6 +198,8 @@ class ISMSettings(_Strict):
         d = self.model_dump(mode="json")
         d["bounds"] = {k: v for k, v in d["bounds"].items() if v is not None}
         d["uncertainty"] = {k: v for k, v in d["uncertainty"].items() if v is not None}
+        if d["phi"] is None:
+            del d["phi"]
         return d
 
 
@@ -273,6 +289,31 @@ class Criterion(_Strict):
         if self.min is not None and self.max is not None and self.min > self.max:
             raise ValueError("min must not exceed max")
         return self
+
+
+class KnownDeviation(_Strict):
+    """A criterion (or a paper claim) known not to hold on this plant: the value accepted instead, as
+    measured, with a tolerance. The gate fails when the measured value leaves
+    [value - tolerance, value + tolerance], in either direction (docs/scenarios.md)."""
+
+    value: float = Field(..., description="the accepted measured value, in the metric's unit (SI; % for "
+                                          "overshoot), or the claim's measured quantity. '.nan' only for "
+                                          "convergence_time_s: 'does not converge' (fails once it does)")
+    tolerance: float = Field(..., ge=0, description="half-width of the accepted band, same unit")
+    reason: str = Field(..., min_length=1, description="why the claim does not hold here, in one line")
+    evidence: str = Field(..., pattern=r"^docs/[A-Za-z0-9_./-]+\.md#[a-z0-9-]+$",
+                          description="where the evidence is: docs/<page>.md#<section-anchor>")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _not_bare(cls, v):
+        if isinstance(v, str):
+            raise ValueError("a known deviation is an accepted, measured value: give {value, tolerance, "
+                             "reason, evidence}, not a bare string")
+        return v
+
+    def band(self) -> tuple[float, float]:
+        return self.value - self.tolerance, self.value + self.tolerance
 
 
 class ControllerSpec(_Strict):
@@ -398,6 +439,104 @@ class RecordSpec(_Strict):
                                      description="further FMU variables to record, by their FMU name")
 
 
+class DropoutSpec(_Strict):
+    """Samples lost on the way to the controller, which then holds the last value it received."""
+
+    probability: float = Field(0.0, ge=0, lt=1, description="chance that a sample is lost (independent per sample)")
+    windows: list[tuple[float, float]] = Field(default_factory=list,
+                                               description="[t_from, t_to) time windows [s] in which every sample is lost")
+
+
+class SensorModel(_Strict):
+    """One measured signal's sensor, applied in this order: bias + drift·(t − t0), Gaussian noise,
+    saturation, quantisation, transport delay, dropouts (docs/master.md, "Sensor models"). SI units."""
+
+    bias: float = Field(0.0, description="constant offset")
+    drift: float = Field(0.0, description="offset growing linearly in time, per second")
+    noise_std: float = Field(0.0, ge=0, description="standard deviation of white Gaussian noise")
+    saturation: tuple[float, float] | None = Field(None, description="[lo, hi]: the sensor's range")
+    quantization: float | None = Field(None, gt=0, description="resolution: values are multiples of it")
+    delay_samples: int = Field(0, ge=0, le=10000, description="transport delay in samples")
+    dropout: DropoutSpec | None = Field(None, description="lost samples, held at the last value")
+
+    _fin = field_validator("bias", "drift", "noise_std")(_finite)
+
+
+class EstimatorSpec(_Strict):
+    """How the controller's process estimates v and a from the sampled y (controller/estimators.py)."""
+
+    kind: Literal["levant", "finite_difference"] = Field(
+        "levant", description="levant: Levant's robust exact differentiator of order 2; "
+                              "finite_difference: backward differences through first-order low-pass filters")
+    L: float = Field(100.0, gt=0, description="levant: Lipschitz bound of d3y/dt3 [m/s3]")
+    substeps: int = Field(10, ge=1, le=1000, description="levant: Euler sub-steps per sample")
+    cutoff_Hz: float = Field(100.0, gt=0, description="finite_difference: cut-off of each low-pass [Hz]")
+
+
+class SensorsSpec(_Strict):
+    """What the controller measures and through which sensors."""
+
+    measured: list[Literal["y", "v", "a", "p_P", "p_N", "T_P", "T_N"]] | None = Field(
+        None, description="signals read from the plant; [y, p_P, p_N] (without v and a) makes the "
+                          "controller's process estimate v and a from y (default: all seven)")
+    estimator: EstimatorSpec = Field(default_factory=EstimatorSpec, description="used when v and a are not measured")
+    signals: dict[Literal["y", "v", "a", "p_P", "p_N", "T_P", "T_N"], SensorModel] = Field(
+        default_factory=dict, description="sensor model per measured signal")
+
+    @model_validator(mode="after")
+    def _measured(self):
+        if self.measured is not None:
+            if "y" not in self.measured:
+                raise ValueError("measured: y must be measured")
+            if ("v" in self.measured) != ("a" in self.measured):
+                raise ValueError("measured: give both v and a, or neither (then both are estimated)")
+            lacking = [n for n in self.signals if n not in self.measured]
+            if lacking:
+                raise ValueError(f"signals: {', '.join(lacking)} not measured")
+        return self
+
+
+class RealtimeSpec(_Strict):
+    """Pace the run to the wall clock (docs/master.md, "Real-time pacing")."""
+
+    enabled: bool = Field(False, description="pace each send to the controller to an absolute deadline")
+    rtf: float = Field(1.0, gt=0, description="real-time factor: simulated seconds per wall second")
+    overrun: Literal["continue", "abort"] = Field("continue", description="a deadline miss is counted "
+                                                                          "(continue) or stops the run (abort)")
+    miss_after_s: float | None = Field(None, gt=0, description="lateness that makes a miss (default h/(2 rtf))")
+
+
+class EventSpec(_Strict):
+    """A timed event on the exchange (docs/master.md, "Events"): at ``at`` the ``target`` is set to
+    ``value``, biased by it, ramped by it over ``duration``, or reset to its own value."""
+
+    at: float = Field(..., description="time [s]; applied at the first communication point t_k >= at")
+    target: str = Field(..., pattern=r"^(plant|measurement|command)\.[^\s]+$",
+                        description="plant.<FMU input or tunable parameter, or canonical parameter>, "
+                                    "measurement.<y|v|a|p_P|p_N|T_P|T_N> (what the controller receives) "
+                                    "or command.<u_P|u_N> (what the plant receives)")
+    action: Literal["set", "bias", "ramp", "reset"] = Field(
+        ..., description="set: replace by value; bias: add value; ramp: add value*min(1, (t-at)/duration); "
+                         "reset: back to the target's own value (ends earlier events on it)")
+    value: Union[float, ParameterValue, None] = Field(
+        None, description="SI for measurement., command. and canonical plant parameters; for an FMU "
+                          "variable a bare number is in its unit, {value, unit} is converted")
+    duration: float | None = Field(None, gt=0, description="set/bias: how long the event lasts [s] "
+                                                           "(default: to the end); ramp: the ramp time (required)")
+
+    _fin = field_validator("at")(_finite)
+
+    @model_validator(mode="after")
+    def _fields(self):
+        if self.action == "reset" and self.value is not None:
+            raise ValueError("reset takes no value")
+        if self.action != "reset" and self.value is None:
+            raise ValueError(f"{self.action} needs a value")
+        if self.action == "ramp" and self.duration is None:
+            raise ValueError("ramp needs a duration")
+        return self
+
+
 class Scenario(_Strict):
     """One experiment."""
 
@@ -421,22 +560,32 @@ class Scenario(_Strict):
     metrics: MetricSettings = Field(default_factory=MetricSettings,
                                     description="convergence band and steady-state windows (docs/metrics.md)")
     record: RecordSpec = Field(default_factory=RecordSpec, description="what to record and write")
-    known_deviations: dict[str, str] = Field(
+    sensors: SensorsSpec = Field(default_factory=SensorsSpec, description="sensor models between "
+                                                                        "plant and controller (seeded by seed)")
+    realtime: RealtimeSpec = Field(default_factory=RealtimeSpec, description="real-time pacing")
+    events: list[EventSpec] = Field(default_factory=list, description="timed events on the plant, the "
+                                                                      "measurements or the commands")
+    known_deviations: dict[str, KnownDeviation] = Field(
         default_factory=dict,
-        description="acceptance criteria ('<controller>.<metric>') or paper claims (claim id) that are "
-                    "known not to hold on this plant, each with the reason (a docs reference). They are "
-                    "still evaluated and reported as failing, but do not fail 'cosim compare'")
+        description="acceptance criteria ('<controller>.<metric>') or paper claims (claim id) known not "
+                    "to hold on this plant, each with the value accepted instead (measured), a tolerance, "
+                    "the reason and the evidence. 'cosim compare' fails when the value leaves its band")
 
     @model_validator(mode="after")
     def _known(self):
-        for key in self.known_deviations:
-            if key in PAPER_CLAIM_IDS:
-                continue
-            ctrl, _, metric = key.partition(".")
-            spec = next((c for c in self.controllers if c.name == ctrl), None)
-            if spec is None or metric not in spec.criteria:
-                raise ValueError(f"known_deviations: '{key}' is neither '<controller>.<metric>' of a "
-                                 f"criterion in this scenario nor a paper claim ({', '.join(PAPER_CLAIM_IDS)})")
+        for key, dev in self.known_deviations.items():
+            metric = None
+            if key not in PAPER_CLAIM_IDS:
+                ctrl, _, metric = key.partition(".")
+                spec = next((c for c in self.controllers if c.name == ctrl), None)
+                if spec is None or metric not in spec.criteria:
+                    raise ValueError(f"known_deviations: '{key}' is neither '<controller>.<metric>' of a "
+                                     f"criterion in this scenario nor a paper claim ({', '.join(PAPER_CLAIM_IDS)})")
+            if not math.isfinite(dev.value) and not (metric == "convergence_time_s" and math.isnan(dev.value)):
+                raise ValueError(f"known_deviations: '{key}': value must be a finite number "
+                                 "(.nan is accepted only for convergence_time_s: 'does not converge')")
+            if not math.isfinite(dev.tolerance):
+                raise ValueError(f"known_deviations: '{key}': tolerance must be finite")
         return self
 
     @model_validator(mode="after")
@@ -491,12 +640,21 @@ def _line_of(node, loc) -> int | None:
     return line
 
 
+def _model_names(cls=BaseModel) -> set[str]:
+    out = set()
+    for sub in cls.__subclasses__():
+        out |= {sub.__name__} | _model_names(sub)
+    return out
+
+
 def _clean_loc(loc) -> tuple:
-    """Drop pydantic's union/discriminator tags (e.g. 'float', 'ParameterValue', 'step')."""
+    """Drop pydantic's union/discriminator tags (e.g. 'float', 'ParameterValue', 'step'); keep user
+    keys that merely start with a capital (plant.parameters.M, known_deviations.ISM.overshoot_percent)."""
     out = []
+    tags = _model_names()
     for part in loc:
         if isinstance(part, str) and (part in ("float", "int", "str", "dict[str,any]", "function-after")
-                                      or part[:1].isupper() or part.startswith(("function", "union"))):
+                                      or part in tags or part.startswith(("function", "union"))):
             continue
         out.append(part)
     return tuple(out)
@@ -523,6 +681,14 @@ def parse_scenario(data: Any, source: str = "<scenario>", node=None, base_dir: P
         raise ScenarioError(f"{where}: {path}: {msg}{more}") from None
     _check_reference(sc, source, node)
     sc._base_dir = base_dir or Path(".")  # type: ignore[attr-defined]
+    sc._event_lines = [_line_of(node, ("events", i)) if node is not None else None  # type: ignore[attr-defined]
+                       for i in range(len(sc.events))]
+    for i, e in enumerate(sc.events):  # the rest of an event's checks needs the FMU (cosim/events.py)
+        if not (sc.time.start <= e.at <= sc.time.stop):
+            line = _line_of(node, ("events", i, "at")) if node is not None else None
+            where = f"{source}:{line}" if line else source
+            raise ScenarioError(f"{where}: events[{i}].at: {e.at:g} s is outside the run "
+                                f"[{sc.time.start:g}, {sc.time.stop:g}] s")
     return sc
 
 
