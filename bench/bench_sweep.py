@@ -242,8 +242,7 @@ s = sum(srv.cpu_times()[:2]) - s0
 n = len(tasks) - 2
 print(f"  link spin {spin:5.0f} us: {w / n:.3f} s per run; CPU {c / n:.3f} s master + {s / n:.3f} s controller "
       f"= {(c + s) / w:.2f} cores busy")
-sys.stdout.flush()
-os._exit(0)
+S._controller_server(spin).stop()
 """
 
 

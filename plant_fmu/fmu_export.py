@@ -48,6 +48,7 @@ UNITS = {
     "kg": dict(kg=1), "N/m": dict(kg=1, s=-2), "N.s/m": dict(kg=1, s=-1), "N.s/m2": dict(kg=1, m=-1, s=-1),
     "m2": dict(m=2), "m3": dict(m=3), "W/(m2.K)": dict(kg=1, s=-3, K=-1),
     "J/(kg.K)": dict(m=2, s=-2, K=-1), "rad/s": dict(s=-1, rad=1), "1": dict(),
+    "m3/(s.Pa)": dict(kg=-1, m=4, s=1),  # ISO 6358 sonic conductance (the leaks' C)
 }
 
 VR_INPUT0 = 0

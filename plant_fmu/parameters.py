@@ -1,8 +1,8 @@
 """Plant parameters: names, defaults (SI), units, descriptions, and their validation.
 
 ``DEFAULTS`` maps each FMU parameter name to ``(value, unit, description)``. The FMU exposes every
-entry as an FMI parameter with that unit; ``UNITS`` gives each unit's SI base-unit exponents. The
-parameters in ``TUNABLE`` (the faults of docs/plant.md "Plant faults", p_supply, M) may change
+entry as an FMI parameter with that unit (fmu_export.UNITS defines each). The parameters in
+``TUNABLE`` (the faults of docs/plant.md "Plant faults", p_supply, M) may change
 between communication points. ``pack(values)`` turns a name->value mapping into the flat float64
 array that the jitted integrator reads (indices ``I_<name>``).
 
@@ -70,15 +70,6 @@ DEFAULTS: dict[str, tuple[float, str, str]] = {
     "b_leak_N": (0.3, "1", "critical pressure ratio of the leak from chamber N"),
 }
 
-#: SI base-unit exponents (kg, m, s, K, A, rad) of every unit in DEFAULTS, for an FMU's
-#: UnitDefinitions
-UNITS: dict[str, dict[str, int]] = {
-    "kg": dict(kg=1), "m": dict(m=1), "m2": dict(m=2), "m3": dict(m=3), "m/s": dict(m=1, s=-1),
-    "N": dict(kg=1, m=1, s=-2), "N/m": dict(kg=1, s=-2), "N.s/m": dict(kg=1, s=-1),
-    "N.s/m2": dict(kg=1, m=-1, s=-1), "Pa": dict(kg=1, m=-1, s=-2), "K": dict(K=1),
-    "W/(m2.K)": dict(kg=1, s=-3, K=-1), "J/(kg.K)": dict(m=2, s=-2, K=-1), "rad/s": dict(s=-1, rad=1),
-    "V": dict(kg=1, m=2, s=-3, A=-1), "1": dict(), "m3/(s.Pa)": dict(kg=-1, m=4, s=1),
-}
 
 NAMES: tuple[str, ...] = tuple(DEFAULTS)
 

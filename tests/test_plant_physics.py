@@ -447,8 +447,10 @@ def test_tunable_parameters_are_declared_validated_and_tuned_into_prm():
     assert {"p_supply", "M", "F_load", "C_leak_PN", "C_leak_P", "C_leak_N", "valve_gain_P",
             "valve_stuck_N"} <= PRM.TUNABLE
     assert PRM.B_LEAK_MAX == R_LAM
-    assert {u for _, u, _ in DEFAULTS.values()} <= set(PRM.UNITS)
-    assert PRM.UNITS["m3/(s.Pa)"] == {"kg": -1, "m": 4, "s": 1}  # m3/s per kg/(m.s2)
+    from plant_fmu.fmu_export import UNITS
+
+    assert {u for _, u, _ in DEFAULTS.values()} <= set(UNITS)  # every unit gets a UnitDefinition
+    assert UNITS["m3/(s.Pa)"] == {"kg": -1, "m": 4, "s": 1}  # m3/s per kg/(m.s2)
     pl = Plant()
     pl.tune("C_leak_P", 1e-9)
     assert pl.prm[PRM.INDEX["C_leak_P"]] == 1e-9 and pl.values["C_leak_P"] == 1e-9

@@ -162,12 +162,11 @@ def test_local_sweep_table_figures_summary(mass_sweep):
 
 
 def _in_child(code: str) -> str:
-    """Run ``code`` in a fresh interpreter that leaves with os._exit (no FMU is ever loaded into the
-    pytest process, whose interpreter shutdown after freeing an FMU is not reliable); -> stdout."""
+    """Run ``code`` in a fresh interpreter (it must exit 0 with its own status); -> stdout."""
     import subprocess
     import sys
 
-    script = "import os, sys, json\n" + code + "\nsys.stdout.flush()\nos._exit(0)\n"
+    script = "import os, sys, json\n" + code + "\n"
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     return r.stdout
