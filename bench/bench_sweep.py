@@ -93,14 +93,18 @@ def long_campaign(runs: int, workers: int, stop: float, recycle: int | None) -> 
         by_pid: dict = {}
         for r in ex.results:
             by_pid.setdefault(r["pid"], []).append(r["bench_rss_kB"])
-        print("worker memory (RSS, MB): before its first run -> after its last run")
+        print("worker memory (RSS, MB): before its first run -> after its last run; after the runs of each "
+              "quarter of its life")
         for pid, rss in sorted(by_pid.items()):
             first, last = rss[0][0], rss[-1][1]
             after_first = rss[0][1]
             n = len(rss)
             per_run = (last - after_first) / (n - 1) if n > 1 else float("nan")
+            marks = sorted({max(1, round(n * q / 4)) for q in range(1, 5)})
+            quarters = ", ".join(f"{k}: {rss[k - 1][1] / 1024:.1f}" for k in marks)
             print(f"  pid {pid}: {n} runs, {first / 1024:.1f} -> {last / 1024:.1f} MB "
-                  f"({after_first / 1024:.1f} MB after its first run; then {per_run:+.1f} kB per run)")
+                  f"({after_first / 1024:.1f} MB after its first run; then {per_run:+.1f} kB per run; "
+                  f"after run {quarters})")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0 if res.n_failed == 0 and len(df) == len(sw.tasks) else 1
 

@@ -574,11 +574,12 @@ def _warm_worker() -> None:  # pragma: no cover - runs in workers
 
 # -- executors --------------------------------------------------------------------------------------
 
-#: runs after which a local worker is replaced by a fresh one. pythonfmu 0.7.0's wrapper leaks each
-#: instance's module and class (about 100 to 150 kB per run, measured by bench/bench_sweep.py
-#: --runs); recycling bounds the workers' memory at the cost of one worker start and warm-up
-#: (1 to 3 s) per 100 runs. 0 or None: never.
-DEFAULT_RECYCLE = 100
+#: runs after which a local worker is replaced by a fresh one; None: never (the default). Recycling
+#: bounded pythonfmu 0.7.0's per-instance leak (60 to 150 kB per run); with the plant's own wrapper
+#: a worker's memory levels off after a few hundred runs (bench/bench_sweep.py --runs 1000), so a
+#: worker keeps its warm state for the whole sweep. ``LocalExecutor(recycle=N)`` still recycles,
+#: safely, for a third-party FMU that leaks.
+DEFAULT_RECYCLE = None
 
 
 class WorkerDied(CosimError):
@@ -643,10 +644,11 @@ class LocalExecutor:
     - a worker that dies (a segfault in an FMU, a kill) fails only the task it was running; a
       replacement worker takes the next tasks. ProcessPoolExecutor marks the whole pool broken and
       fails every queued task.
-    - recycling (a fresh worker after ``recycle`` tasks, :data:`DEFAULT_RECYCLE`) is done by this
-      pool's manager thread, which starts each replacement itself. ProcessPoolExecutor's
-      ``max_tasks_per_child`` stops replacing workers while a backlog is queued (CPython gh-115634,
-      Python 3.11 to 3.15 betas): a 1,000-run sweep stopped at run 200 and hung.
+    - recycling (a fresh worker after ``recycle`` tasks; off by default, :data:`DEFAULT_RECYCLE`)
+      is done by this pool's manager thread, which starts each replacement itself.
+      ProcessPoolExecutor's ``max_tasks_per_child`` stops replacing workers while a backlog is
+      queued (CPython gh-115634, Python 3.11 to 3.15 betas): a 1,000-run sweep stopped at run 200
+      and hung.
 
     Workers are long-lived, so imports, numba code and the controller server stay warm. One
     manager thread in the parent hands each idle worker one task at a time; futures are ordinary
