@@ -104,6 +104,58 @@ def variables_by_name(md) -> dict:
     return {v.name: v for v in md.modelVariables}
 
 
+class _LogRouter:
+    """The FMI 2.0 logger of every FMUSlave of this process.
+
+    An FMI 2.0 logger is a printf-style variadic function, which ctypes cannot receive; fmpy's native
+    proxy (``fmpy.logging.addLoggerProxy``) formats the message and forwards it to one Python
+    function, process-wide: the last one registered, and fmpy registers its own default logger at
+    import. Registering a logger per instance would leave the proxy pointing at a freed callback
+    once that instance is gone, and the next FMU to log (an fmpy ``simulate_fmu`` in the same
+    process) would crash the process. So one logger is registered, once, and kept for the process;
+    it routes each message to its FMUSlave by the componentEnvironment value the slave was
+    instantiated with, and prints messages of FMUs it does not know as fmpy's default logger does."""
+
+    def __init__(self):
+        import itertools
+        import weakref
+
+        self._slaves = weakref.WeakValueDictionary()
+        self._ids = itertools.count(1)
+        self._proxy = None  # (ctypes logger with the native proxy, or the plain Python callback)
+
+    def _route(self, env, name, status, category, message):
+        slave = self._slaves.get(env or 0)
+        if slave is not None:
+            slave._log(status, category, message)
+        else:
+            from fmpy.fmi1 import printLogMessage
+
+            printLogMessage(env, name, status, category, message)
+
+    def register(self, slave) -> tuple:
+        """(the logger for fmi2CallbackFunctions, the componentEnvironment value for ``slave``)"""
+        from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+        if self._proxy is None:
+            cb = fmi2CallbackFunctions()
+            cb.logger = fmi2CallbackLoggerTYPE(self._route)
+            self._keep = cb.logger  # the Python callback must outlive the proxy that calls it
+            try:
+                from fmpy.logging import addLoggerProxy
+
+                addLoggerProxy(ctypes.byref(cb))  # cb.logger is now the native proxy
+            except Exception:  # no proxy library: messages arrive unformatted
+                pass
+            self._proxy = cb.logger
+        key = next(self._ids)
+        self._slaves[key] = slave
+        return self._proxy, key
+
+
+_LOG_ROUTER = _LogRouter()
+
+
 class FMUSlave:
     """One co-simulation instance of an FMU (FMI 2.0 or 3.0), with a lean per-step path.
 
@@ -131,7 +183,7 @@ class FMUSlave:
 
     # -- life cycle ---------------------------------------------------------------------------
     def instantiate(self) -> None:
-        from fmpy.fmi2 import FMU2Model, FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, \
+        from fmpy.fmi2 import FMU2Model, FMU2Slave, fmi2CallbackFunctions, \
             fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
         from fmpy.fmi3 import FMU3Model, FMU3Slave
         from fmpy import calloc, free
@@ -153,18 +205,11 @@ class FMUSlave:
             self._fmu = (FMU2Model if me else FMU2Slave)(guid=self.guid, unzipDirectory=str(self.unzipdir),
                                                          modelIdentifier=ident, instanceName=self.label)
 
-            def logger(env, name, status, category, message):
-                self._log(status, category, message)
-
             cb = fmi2CallbackFunctions()
-            cb.logger = fmi2CallbackLoggerTYPE(logger)
+            cb.logger, env = _LOG_ROUTER.register(self)
             cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
             cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-            try:
-                from fmpy.logging import addLoggerProxy
-                addLoggerProxy(ctypes.byref(cb))
-            except Exception:
-                pass
+            cb.componentEnvironment = env
             self._callbacks = cb
             self._guard("instantiate", lambda: self._fmu.instantiate(callbacks=cb, loggingOn=True))
             self._raw_get = self._fmu._functions["fmi2GetReal"]
@@ -363,13 +408,10 @@ def review_capabilities(md, kind: str, path: Path, h: float | None = None, rtol:
 
 
 def _tool_is_here(md) -> bool:
-    """PythonFMU declares needsExecutionTool=true because its FMUs need a Python interpreter with
-    pythonfmu: the tool the master itself runs in. Any other tool is not here."""
-    if not (md.generationTool or "").lower().startswith("pythonfmu"):
-        return False
-    import importlib.util
-
-    return importlib.util.find_spec("pythonfmu") is not None
+    """PythonFMU declares needsExecutionTool=true on every FMU because its FMUs need a Python
+    interpreter with numpy and friends: the interpreter the master itself runs in (the FMU carries
+    its own copy of pythonfmu). Any other tool is not here."""
+    return (md.generationTool or "").lower().startswith("pythonfmu")
 
 
 def once_per_process(md, kind: str) -> bool:

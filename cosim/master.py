@@ -48,7 +48,7 @@ class RunResult:
 
     @property
     def passed(self) -> bool:
-        return self.complete and all(c["passed"] or c.get("known_deviation") for c in self.criteria)
+        return self.complete and all(c["gate"] for c in self.criteria)
 
     def dataframe(self):
         """The recorded time series as a pandas DataFrame."""

@@ -182,7 +182,7 @@ def versions() -> dict[str, str]:
     from importlib import metadata
 
     out = {"python": sys.version.split()[0], "platform": platform.platform()}
-    for pkg in ("pneumatic-cosim", "fmpy", "pythonfmu", "numpy", "scipy", "numba", "pydantic", "pandas"):
+    for pkg in ("pneumatic-cosim", "fmpy", "numpy", "scipy", "numba", "pydantic", "pandas"):
         try:
             out[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:

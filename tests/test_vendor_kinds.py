@@ -132,8 +132,7 @@ def test_same_equilibrium_as_the_builtin_python_plant(fmus, tmp_path):
     under 1 mm in all."""
     vendor = run_scenario(_open_loop(fmus[("vendor_jack", "2.0")], "CoSimulation", 2.0, 1.0), out=tmp_path / "v",
                           progress=False)[0].dataframe().iloc[-1]
-    # the built-in plant runs in a worker process: one pythonfmu instance per process (docs/plant.md,
-    # known issue), and the test process stays free of it
+    # the built-in plant, here in a worker process (isolation: process)
     sc = parse_scenario({"name": "bi", "time": {"stop": 1.0, "step": 0.001}, "plant": {"isolation": "process"},
                          "open_loop": {"name": "ol", "u_P": {"type": "constant", "value": 2.0},
                                        "u_N": {"type": "constant", "value": -2.0}},
