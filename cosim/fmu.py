@@ -138,16 +138,18 @@ class _LogRouter:
         from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
         if self._proxy is None:
-            cb = fmi2CallbackFunctions()
-            cb.logger = fmi2CallbackLoggerTYPE(self._route)
-            self._keep = cb.logger  # the Python callback must outlive the proxy that calls it
-            try:
-                from fmpy.logging import addLoggerProxy
+            self._keep = fmi2CallbackLoggerTYPE(self._route)  # must outlive the proxy that calls it
+        cb = fmi2CallbackFunctions()
+        cb.logger = self._keep
+        try:
+            from fmpy.logging import addLoggerProxy
 
-                addLoggerProxy(ctypes.byref(cb))  # cb.logger is now the native proxy
-            except Exception:  # no proxy library: messages arrive unformatted
-                pass
-            self._proxy = cb.logger
+            # every time: other code (a test, a user's script) may have pointed the process-wide
+            # proxy at a callback of its own that is gone by now
+            addLoggerProxy(ctypes.byref(cb))  # cb.logger is now the native proxy
+        except Exception:  # no proxy library: messages arrive unformatted
+            pass
+        self._proxy = cb.logger
         key = next(self._ids)
         self._slaves[key] = slave
         return self._proxy, key
