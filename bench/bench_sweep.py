@@ -329,7 +329,8 @@ def main(argv=None) -> int:
             print(f"  {ctrl:4s} task {task:6.3f} s  stepping loop {loop:6.3f} s  overhead {over:6.3f} s "
                   f"= {100 * over / task:4.1f} % of the run, {100 * over / args.stop:4.1f} % of {args.stop:g} s "
                   f"simulated")
-        cores_busy(path, args.stop)
+        if args.points >= 2:  # the first two runs warm the worker up, the others are measured
+            cores_busy(path, args.stop)
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     print("\noverhead components (warm process, median):")
     for k, v in components(args.stop).items():
