@@ -136,69 +136,76 @@ def _cell(grid, x):
     return i
 
 
+@njit(inline="always")
+def _hermite_u(ug, u):
+    """Cell i of u (clamped to the grid) and the cubic Hermite basis there: values (a0, a1) and
+    scaled slopes (b0, b1)."""
+    nu = ug.shape[0]
+    if u < ug[0]:
+        u = ug[0]
+    elif u > ug[nu - 1]:
+        u = ug[nu - 1]
+    i = _cell(ug, u)
+    hu = ug[i + 1] - ug[i]
+    t = (u - ug[i]) / hu
+    t2 = t * t
+    a1 = t2 * (3.0 - 2.0 * t)
+    a0 = 1.0 - a1
+    b0 = hu * t * (1.0 - t) * (1.0 - t)
+    b1 = hu * t2 * (t - 1.0)
+    return i, a0, a1, b0, b1
+
+
+@njit(inline="always")
+def _patch(C, k, i, j, a0, a1, b0, b1, c0, c1, d0, d1):
+    """The bicubic Hermite patch of table k (C[k] = (4, nu, nr) node data) in cell (i, j)."""
+    return (a0 * (c0 * C[k, 0, i, j] + c1 * C[k, 0, i, j + 1] + d0 * C[k, 2, i, j] + d1 * C[k, 2, i, j + 1])
+            + a1 * (c0 * C[k, 0, i + 1, j] + c1 * C[k, 0, i + 1, j + 1] + d0 * C[k, 2, i + 1, j]
+                    + d1 * C[k, 2, i + 1, j + 1])
+            + b0 * (c0 * C[k, 1, i, j] + c1 * C[k, 1, i, j + 1] + d0 * C[k, 3, i, j] + d1 * C[k, 3, i, j + 1])
+            + b1 * (c0 * C[k, 1, i + 1, j] + c1 * C[k, 1, i + 1, j + 1] + d0 * C[k, 3, i + 1, j]
+                    + d1 * C[k, 3, i + 1, j + 1]))
+
+
 @njit
 def interp2(ug, rg, coef, k, u, r):
     """C1 interpolation of table k (coef[k] = (4, nu, nr) Hermite node data) at (u, r).
 
     u and r are clamped to the grid."""
-    nu = ug.shape[0]
-    nr = rg.shape[0]
-    if u < ug[0]:
-        u = ug[0]
-    elif u > ug[nu - 1]:
-        u = ug[nu - 1]
-    if r < rg[0]:
-        r = rg[0]
-    elif r > rg[nr - 1]:
-        r = rg[nr - 1]
-    i = _cell(ug, u)
-    j = _cell(rg, r)
-    hu = ug[i + 1] - ug[i]
-    hr = rg[j + 1] - rg[j]
-    t = (u - ug[i]) / hu
-    s = (r - rg[j]) / hr
-    t2 = t * t
-    s2 = s * s
-    # cubic Hermite basis: values (a0, a1) and scaled slopes (b0, b1) in u; same in r (c, d)
-    a1 = t2 * (3.0 - 2.0 * t)
-    a0 = 1.0 - a1
-    b0 = hu * t * (1.0 - t) * (1.0 - t)
-    b1 = hu * t2 * (t - 1.0)
-    c1 = s2 * (3.0 - 2.0 * s)
-    c0 = 1.0 - c1
-    d0 = hr * s * (1.0 - s) * (1.0 - s)
-    d1 = hr * s2 * (s - 1.0)
-    F = coef[k, 0]
-    Fu = coef[k, 1]
-    Fr = coef[k, 2]
-    Fur = coef[k, 3]
-    return (a0 * (c0 * F[i, j] + c1 * F[i, j + 1] + d0 * Fr[i, j] + d1 * Fr[i, j + 1])
-            + a1 * (c0 * F[i + 1, j] + c1 * F[i + 1, j + 1] + d0 * Fr[i + 1, j] + d1 * Fr[i + 1, j + 1])
-            + b0 * (c0 * Fu[i, j] + c1 * Fu[i, j + 1] + d0 * Fur[i, j] + d1 * Fur[i, j + 1])
-            + b1 * (c0 * Fu[i + 1, j] + c1 * Fu[i + 1, j + 1] + d0 * Fur[i + 1, j] + d1 * Fur[i + 1, j + 1]))
+    i, a0, a1, b0, b1 = _hermite_u(ug, u)
+    j, c0, c1, d0, d1 = _hermite_u(rg, r)   # the same 1-D basis, along the ratio grid
+    return _patch(coef, k, i, j, a0, a1, b0, b1, c0, c1, d0, d1)
 
 
-@njit
+@njit(inline="always")
 def valve_flows(u_eff, p, T, p_supply, p_exhaust, T_supply, ug, rg, coef, p_ref, T_ref):
     """Mass flows [kg/s] of one three-way valve at spool position u_eff [V] on a chamber at (p, T).
 
     Returns (qm_in, qm_out), both >= 0: qm_in enters the chamber at T_supply (supply, or air drawn
     back from the exhaust), qm_out leaves it at the chamber temperature T. Each passage follows
     qm = qm_table(u_eff, p_down/p_up) * (p_up/p_ref) * sqrt(T_ref/T_up); a reversed pressure
-    difference reverses the flow through that passage.
+    difference reverses the flow through that passage. Both passages share the spool position, so
+    its cell and Hermite basis are computed once (interp2 gives the same values).
     """
+    i, a0, a1, b0, b1 = _hermite_u(ug, u_eff)
     qm_in = 0.0
     qm_out = 0.0
     # passage S: supply <-> chamber
-    if p_supply >= p:
-        qm_in += interp2(ug, rg, coef, 0, u_eff, p / p_supply) * (p_supply / p_ref) * math.sqrt(T_ref / T_supply)
+    inflow_S = p_supply >= p
+    j, c0, c1, d0, d1 = _hermite_u(rg, p / p_supply if inflow_S else p_supply / p)
+    q_S = _patch(coef, 0, i, j, a0, a1, b0, b1, c0, c1, d0, d1)
+    if inflow_S:
+        qm_in += q_S * (p_supply / p_ref) * math.sqrt(T_ref / T_supply)
     else:
-        qm_out += interp2(ug, rg, coef, 0, u_eff, p_supply / p) * (p / p_ref) * math.sqrt(T_ref / T)
+        qm_out += q_S * (p / p_ref) * math.sqrt(T_ref / T)
     # passage E: chamber <-> exhaust
-    if p >= p_exhaust:
-        qm_out += interp2(ug, rg, coef, 1, u_eff, p_exhaust / p) * (p / p_ref) * math.sqrt(T_ref / T)
+    outflow_E = p >= p_exhaust
+    j, c0, c1, d0, d1 = _hermite_u(rg, p_exhaust / p if outflow_E else p / p_exhaust)
+    q_E = _patch(coef, 1, i, j, a0, a1, b0, b1, c0, c1, d0, d1)
+    if outflow_E:
+        qm_out += q_E * (p / p_ref) * math.sqrt(T_ref / T)
     else:
-        qm_in += interp2(ug, rg, coef, 1, u_eff, p / p_exhaust) * (p_exhaust / p_ref) * math.sqrt(T_ref / T_supply)
+        qm_in += q_E * (p_exhaust / p_ref) * math.sqrt(T_ref / T_supply)
     return qm_in, qm_out
 
 

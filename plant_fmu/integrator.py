@@ -35,7 +35,7 @@ OUTPUT_NAMES = ("y", "v", "a", "p_P", "p_N", "T_P", "T_N", "F_pneumatic", "F_fri
 N_OUT = len(OUTPUT_NAMES)
 
 
-@njit
+@njit(inline="always")
 def rhs(x, u_sat_P, u_sat_N, prm, ug, rg, coef, p_ref, T_ref, dx, out):
     """dx/dt of the complete plant at state x for saturated inputs (V). Writes dx and out."""
     M = prm[P.I_M]
@@ -164,16 +164,18 @@ def do_step(x, u_P, u_N, h, prm, ug, rg, coef, p_ref, T_ref, work, out):
     k4 = work[3]
     xt = work[4]
     for _ in range(n):
-        rhs(x, us_P, us_N, prm, ug, rg, coef, p_ref, T_ref, k1, out)
-        for i in range(N_STATES):
-            xt[i] = x[i] + 0.5 * dt * k1[i]
-        rhs(xt, us_P, us_N, prm, ug, rg, coef, p_ref, T_ref, k2, out)
-        for i in range(N_STATES):
-            xt[i] = x[i] + 0.5 * dt * k2[i]
-        rhs(xt, us_P, us_N, prm, ug, rg, coef, p_ref, T_ref, k3, out)
-        for i in range(N_STATES):
-            xt[i] = x[i] + dt * k3[i]
-        rhs(xt, us_P, us_N, prm, ug, rg, coef, p_ref, T_ref, k4, out)
+        for stage in range(4):                       # classical RK4: k1 at x, k2, k3, k4 at xt
+            if stage == 0:
+                src = x
+                k = k1
+            else:
+                kp = k1 if stage == 1 else (k2 if stage == 2 else k3)
+                k = k2 if stage == 1 else (k3 if stage == 2 else k4)
+                c = 1.0 if stage == 3 else 0.5
+                for i in range(N_STATES):
+                    xt[i] = x[i] + c * dt * kp[i]
+                src = xt
+            rhs(src, us_P, us_N, prm, ug, rg, coef, p_ref, T_ref, k, out)
         for i in range(N_STATES):
             x[i] = x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     # outputs at the end of the step (same input held)
