@@ -77,16 +77,18 @@ def make_estimator(spec: dict, h: float):
 
 
 class EstimatedController:
-    """A controller whose v and a inputs are estimated from y (the master sends them as 0)."""
+    """A controller whose v and a inputs are estimated from y (the master sends them as 0). Its
+    outputs are the controller's, then the estimates it used, ``v_est`` [m/s] and ``a_est`` [m/s2]
+    (recorded in timeseries.csv beside the plant's own v and a)."""
 
     def __init__(self, ctl, estimator):
         self.ctl, self.est = ctl, estimator
-        self.output_names = ctl.output_names
+        self.output_names = tuple(ctl.output_names) + ("v_est", "a_est")
 
     def step(self, t, meas):
         y = meas[0]
         v, a = self.est.update(y)
-        return self.ctl.step(t, (y, v, a) + tuple(meas[3:]))
+        return tuple(self.ctl.step(t, (y, v, a) + tuple(meas[3:]))) + (v, a)
 
 
 def with_estimator(ctl, config: dict):

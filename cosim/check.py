@@ -175,13 +175,10 @@ def check_fmu(fmu: str | Path, scenario: str | Path | None = None) -> Report:
     if scheduled is not None:
         rep.section(f"ScheduledExecution ({scheduled.modelIdentifier})", None,
                     "not supported by this testbench" + ("" if not kinds else "; not used"))
-    if not kinds and scheduled is not None:
-        rep.problem(f"the FMU offers only the FMI 3 ScheduledExecution interface (model identifier "
-                    f"'{scheduled.modelIdentifier}'), which this testbench does not support: it runs "
-                    f"co-simulation and model exchange FMUs",
-                    "export the model with a CoSimulation or ModelExchange interface")
-    elif not kinds:
-        rep.problem("the FMU declares neither co-simulation nor model exchange", "re-export it with an interface")
+    if not kinds:
+        from .fmu import no_interface
+
+        rep.problem(*no_interface(md))
     for kind, iface in kinds:
         caps = capabilities(md, kind)
         flags = ", ".join(f"{k}={'yes' if v is True else 'no' if v is False else v}" for k, v in caps.items()

@@ -4,6 +4,7 @@ comparison.json and figures. Exit 0 when everything holds, 1 when anything fails
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -163,11 +164,22 @@ def compare(paths: list[str], overrides: list[str], out: Path, reference: str | 
             row = {"scenario": sc.name, "controller": spec.name, "paper_case": sc.paper_case,
                    "complete": res.complete, "error": res.error, "metrics": res.metrics,
                    "criteria": res.criteria, "directory": str(res.directory)}
+            if hasattr(sc, "_study"):
+                row["study"] = sc._study["name"]
             if reference:
                 row["reference"] = check_reference(res.directory, Path(reference) / sc.name / spec.name)
             if save_reference_dir and res.complete:
                 save_reference(res.directory, Path(save_reference_dir) / sc.name / spec.name)
             rows.append(row)
+    for sc in scenarios:
+        for r in rows:
+            if r["scenario"] == sc.name and r["directory"] and r["complete"]:
+                d = disturbances(sc, Path(r["directory"]))
+                if d:
+                    r["disturbances"] = d
+                est = estimation_errors(Path(r["directory"]))
+                if est:
+                    r["estimation"] = est
     claims = paper_claims(rows, claim_devs)
     sclaims = study_claims(scenarios, rows)
     out.mkdir(parents=True, exist_ok=True)
@@ -201,25 +213,180 @@ def _claim_deviations(scenarios) -> dict:
     return out
 
 
+def event_times(run_dir) -> list[float]:
+    """The times [s] at which a run applied its events (its manifest.json), in scenario order."""
+    try:
+        man = json.loads((Path(run_dir) / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return []
+    return [float(e["applied_at_s"]) for e in man.get("events") or [] if e.get("applied_at_s") is not None]
+
+
+#: the span [s] before an event and at the end of its window over which |e| is taken
+DISTURBANCE_SPAN_S = 0.025
+
+
+def disturbance_response(t, e, at: float, until: float, band: float) -> dict:
+    """How the tracking error answers an event applied at ``at``, over its window [at, until)
+    (until the next event, the next move of the reference or the end of the run), in m and s:
+
+    - ``before``: max |e| over the DISTURBANCE_SPAN_S before the event;
+    - ``peak``: max |e| over the window;
+    - ``end``: max |e| over the window's last DISTURBANCE_SPAN_S (what the fault leaves);
+    - ``recovery``: the time from ``at`` after which |e| stays within ``band`` (the scenario's
+      convergence band) to the end of the window; 0 if it never leaves it, None if it is outside
+      the band at the end of the window."""
+    ae = np.abs(e)
+    tol = 1e-9
+    w = (t >= at - tol) & (t < until - tol)
+    pre = (t >= at - DISTURBANCE_SPAN_S - tol) & (t < at - tol)
+    tail = w & (t >= until - DISTURBANCE_SPAN_S - tol)
+    out = {"at": at, "until": until, "before": float(ae[pre].max()) if pre.any() else None,
+           "peak": float(ae[w].max()) if w.any() else None,
+           "end": float(ae[tail].max()) if tail.any() else None, "recovery": None}
+    if w.any():
+        tw, aw = t[w], ae[w]
+        outside = np.nonzero(aw > band)[0]
+        if outside.size == 0:
+            out["recovery"] = 0.0
+        elif outside[-1] < aw.size - 1:
+            out["recovery"] = float(tw[outside[-1] + 1] - at)
+    return out
+
+
+def disturbances(sc, run_dir: Path) -> list[dict]:
+    """The response of one run to each of its events (disturbance_response), with the event."""
+    from controller.trajectory import trajectory_from_spec
+
+    from .master import metric_settings
+
+    try:
+        man = json.loads((run_dir / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return []
+    events = [e for e in man.get("events") or [] if e.get("applied_at_s") is not None]
+    if not events:
+        return []
+    data = read_timeseries(run_dir / "timeseries.csv")
+    t, e = data["time"], data["e"]
+    traj = trajectory_from_spec(sc.reference)
+    band = metric_settings(sc, traj)[0]
+    bounds = sorted({float(m.t0) for m in traj.moves()} | {float(x["applied_at_s"]) for x in events}
+                    | {float(x["ends_at_s"]) for x in events if x.get("ends_at_s") is not None} | {float(t[-1]) + 0.5 * float(t[1] - t[0])})
+    out = []
+    for ev in events:
+        at = float(ev["applied_at_s"])
+        until = next(b for b in bounds if b > at + 1e-9)
+        resp = disturbance_response(t, e, at, until, band)
+        out.append({"event": ev["index"], "target": ev["target"], "action": ev["action"],
+                    "value": ev.get("value"), "band": band, **resp})
+    return out
+
+
+def estimation_errors(run_dir: Path) -> dict | None:
+    """RMS error over the run of the v and a the controller's process estimated from y
+    (``v_est``, ``a_est``, recorded with sensors.measured) against the plant's own v and a."""
+    f = run_dir / "timeseries.csv"
+    if not f.is_file():
+        return None
+    data = read_timeseries(f)
+    if "v_est" not in data or "a_est" not in data:
+        return None
+    return {"v_rms_m_s": float(np.sqrt(np.mean((data["v_est"] - data["v"]) ** 2))),
+            "a_rms_m_s2": float(np.sqrt(np.mean((data["a_est"] - data["a"]) ** 2)))}
+
+
+def _criteria_matrix(rows) -> list[str]:
+    """The criteria of a study's runs: a row per run, a column per criterion; every controller of a
+    study has the same criteria at every point, so the bounds are given once, above."""
+    if not rows:
+        return []
+    metrics = list(dict.fromkeys(c["metric"] for r in rows for c in r["criteria"]))
+    bounds, bands = {}, {}
+    for r in rows:
+        for c in r["criteria"]:
+            bounds.setdefault(r["controller"], {})[c["metric"]] = c["bound"]
+            if c.get("deviation"):
+                bands.setdefault(r["controller"], {})[c["metric"]] = c["deviation"]
+    L = ["Study runs: a row per run, a column per criterion. Bounds: "
+         + "; ".join(f"{k}: " + ", ".join(f"`{m}` {b}" for m, b in v.items()) for k, v in bounds.items()) + "."]
+    for k, v in bands.items():
+        for m, dev in v.items():
+            L.append(f"Accepted band of {k} `{m}`: {_band(dev)} ([{dev['reason']}]({dev['evidence']})).")
+    L += ["", "| scenario | controller | " + " | ".join(f"`{m}`" for m in metrics) + " |",
+          "|---|---|" + "---|" * len(metrics)]
+    for r in rows:
+        if not r["complete"]:
+            L.append(f"| {r['scenario']} | {r['controller']} | **FAIL**: {r['error']} |" + " |" * (len(metrics) - 1))
+            continue
+        by = {c["metric"]: c for c in r["criteria"]}
+        cells = []
+        for m in metrics:
+            c = by.get(m)
+            if c is None:
+                cells.append("—")
+                continue
+            verdict = ("pass" if c["passed"] else "accepted") if c["gate"] else "**FAIL**"
+            if not c["gate"] and c.get("deviation"):
+                verdict = "**FAIL** (outside its band)"
+            cells.append(f"{_fmt(c['value'], 1, 4)} {verdict}")
+        L.append(f"| {r['scenario']} | {r['controller']} | " + " | ".join(cells) + " |")
+    return L
+
+
+def _event_text(d: dict) -> str:
+    v = d.get("value")
+    if isinstance(v, dict):
+        v = f"{v['value']:g} {v['unit']}"
+    elif isinstance(v, float):
+        v = f"{v:g}"
+    return f"E{d['event']}: {d['target']} {d['action']}" + (f" {v}" if v is not None else "")
+
+
+def _disturbance_section(rows) -> list[str]:
+    hit = [r for r in rows if r.get("disturbances")]
+    if not hit:
+        return []
+    band = hit[0]["disturbances"][0]["band"]
+    L = ["", "## Disturbance rejection", "",
+         "Per event, the tracking error e = y − y_d (the plant's own y, not what the controller "
+         f"measured) over the event's window: from the event to the next event, the next move of the "
+         f"reference or the end of the run. *before*: max |e| over the {DISTURBANCE_SPAN_S * 1e3:g} ms "
+         f"before it; *peak*: max |e| in the window; *end*: max |e| over the window's last "
+         f"{DISTURBANCE_SPAN_S * 1e3:g} ms; *recovery*: the time after which |e| stays within the "
+         f"convergence band ({band * 1e3:.3g} mm) to the end of the window.", "",
+         "| scenario | controller | event | window [s] | before [mm] | peak [mm] | end [mm] | recovery [ms] |",
+         "|---|---|---|---|---|---|---|---|"]
+    for r in hit:
+        for d in r["disturbances"]:
+            rec = "not within the band" if d["recovery"] is None else f"{d['recovery'] * 1e3:.0f}"
+            L.append(f"| {r['scenario']} | {r['controller']} | {_event_text(d)} | "
+                     f"{d['at']:.3g}–{d['until']:.3g} | {_fmt(d['before'], 1e3)} | "
+                     f"{_fmt(d['peak'], 1e3)} | {_fmt(d['end'], 1e3)} | {rec} |")
+    return L
+
+
 def _figures(scenarios, rows, out: Path) -> list[Path]:
-    from .plots import fig_chattering, fig_position, fig_pressures, fig_summary, fig_voltages
+    from .plots import events_marked, fig_chattering, fig_position, fig_pressures, fig_summary, fig_voltages
 
     figs = []
     for sc in scenarios:
-        runs = {}
+        runs, marks = {}, []
         for r in rows:
             if r["scenario"] == sc.name and r["directory"]:
                 f = Path(r["directory"]) / "timeseries.csv"
                 if f.is_file():
                     runs[r["controller"]] = read_timeseries(f)
+                    marks = marks or event_times(r["directory"])
         runs = {k: v for k, v in runs.items() if len(v["time"]) > 1}
         if not runs:
             continue
-        figs.append(fig_position(runs, out / f"{sc.name}_position.png", f"{sc.name}: position and error"))
-        figs.append(fig_pressures(runs, out / f"{sc.name}_pressures.png", f"{sc.name}: pressures and force"))
-        figs.append(fig_voltages(runs, out / f"{sc.name}_voltages.png", f"{sc.name}: voltages"))
-        if hasattr(sc, "_study"):
-            figs.append(fig_chattering(runs, out / f"{sc.name}_u_e.png", f"{sc.name}: error and input"))
+        with events_marked(marks):  # the same events for every controller of a scenario
+            figs.append(fig_position(runs, out / f"{sc.name}_position.png", f"{sc.name}: position and error"))
+            figs.append(fig_pressures(runs, out / f"{sc.name}_pressures.png", f"{sc.name}: pressures and force"))
+            figs.append(fig_voltages(runs, out / f"{sc.name}_voltages.png", f"{sc.name}: voltages"))
+            if hasattr(sc, "_study"):
+                figs.append(fig_chattering(runs, out / f"{sc.name}_u_e.png", f"{sc.name}: error and input"))
     if any(r["metrics"] for r in rows):
         figs.append(fig_summary(rows, out / "summary_metrics.png"))
     return figs
@@ -256,16 +423,20 @@ def _report(rows, claims, figures, out: Path, passed: bool, faults, n_known: int
                  f"{both('overshoot_percent')} | {both('steady_state_max_error_m', 1e3)} | "
                  f"{_fmt(m.get('rms_error_m'), 1e3)} | {_fmt(m.get('max_abs_u_V'))} | {prange} | {cstat} |")
     L += study or []
+    L += _disturbance_section(rows)
     L += ["", "## Acceptance criteria", "",
-          "Values in SI units (s, %, m, V, Pa). *accepted* is the band of a known deviation.", "",
-          "| scenario | controller | metric | value | bound | accepted | result |",
-          "|---|---|---|---|---|---|---|"]
-    for r in rows:
+          "Values in SI units (s, %, m, V, Pa). *accepted* is the band of a known deviation.", ""]
+    single = [r for r in rows if not r.get("study")]
+    if single:
+        L += ["| scenario | controller | metric | value | bound | accepted | result |",
+              "|---|---|---|---|---|---|---|"]
+    for r in single:
         if not r["complete"]:
             L.append(f"| {r['scenario']} | {r['controller']} | (run) | — | complete | — | **FAIL**: {r['error']} |")
         for c in r["criteria"]:
             L.append(f"| {r['scenario']} | {r['controller']} | {c['metric']} | {_fmt(c['value'], 1, 4)} | "
                      f"{c['bound']} | {_band(c.get('deviation'))} | {_verdict(c)} |")
+    L += _criteria_matrix([r for r in rows if r.get("study")])
     if claims:
         L += ["", "## The paper's claims across cases", "",
               "| claim | measured quantity | value | holds when | accepted | result |", "|---|---|---|---|---|---|"]
@@ -320,20 +491,80 @@ def study_scenarios(path, overrides: list[str]) -> list:
         raise CosimError(f"{path}: compare takes grid or list parameters only ({', '.join(rand)} is random): "
                          "run a Monte Carlo campaign with 'cosim sweep'")
     out, seen = [], set()
+    labels = study_labels(sw.spec.parameters)
     for t in sw.tasks:
         if t.point in seen:
             continue
         seen.add(t.point)
-        label = "_".join(f"{k.split('.')[-1]}{v:g}" if isinstance(v, float) else f"{k.split('.')[-1]}{v}"
-                         for k, v in t.params.items())
+        label = "_".join(labels[k][_index_of(sw.spec.parameters[k].fixed_values(), v)] for k, v in t.params.items())
         data = dict(t.data, name=f"{sw.name}.{label}")
         data["controllers"] = [c for c in data["controllers"] if c.get("name") in sw.controllers]
+        if data.get("known_deviations"):  # those of the controllers left out go with them
+            data["known_deviations"] = {k: v for k, v in data["known_deviations"].items()
+                                        if "." not in k or k.partition(".")[0] in sw.controllers}
         sc = parse_scenario(data, f"{path}: point {t.point} ({label})", None, base_dir=Path(t.base_dir))
         sc._source = str(path)  # type: ignore[attr-defined]
         sc._sha256 = scenario_hash(sc)  # type: ignore[attr-defined]
-        sc._study = {"name": sw.name, "point": t.point, "params": dict(t.params)}  # type: ignore[attr-defined]
+        sc._study = {"name": sw.name, "point": t.point, "params": dict(t.params),  # type: ignore[attr-defined]
+                     "labels": {k: labels[k][_index_of(sw.spec.parameters[k].fixed_values(), v)]
+                                for k, v in t.params.items()}}
         out.append(sc)
     return out
+
+
+def _index_of(values: list, v) -> int:
+    return next(i for i, x in enumerate(values) if x == v)
+
+
+def study_labels(parameters: dict) -> dict[str, list[str]]:
+    """A short label for each value of each study parameter (file-name safe: letters, digits, _ . -).
+
+    A number gets its field's last name before it (``M0.8``, ``step0.001``), as before. A list of
+    events is named by its targets (``p_supply-C_leak_PN``; ``no_events`` when empty); sensors by
+    the signals they model, ``est`` when v and a are estimated (``y-p_P-p_N-est``; ``ideal`` for
+    none, ``only-...`` for fewer measured signals); a flat mapping by its values (``finite_difference_cutoff_Hz50``). Other values, and
+    labels that would repeat, get the field's last name and the value's position."""
+    out = {}
+    for key, spec in parameters.items():
+        tail = key.split(".")[-1]
+        vals = spec.fixed_values()
+        labels = [_label(key, tail, v) or f"{tail}{i}" for i, v in enumerate(vals)]
+        if len(set(labels)) < len(labels):
+            labels = [f"{lab}.{i}" if labels.count(lab) > 1 else lab for i, lab in enumerate(labels)]
+        out[key] = labels
+    return out
+
+
+def _label(key: str, tail: str, v) -> str | None:
+    import re
+
+    if isinstance(v, float):
+        lab = f"{tail}{v:g}"
+    elif isinstance(v, (bool, int, str)) or v is None:
+        lab = f"{tail}{v}"
+    elif isinstance(v, list) and all(isinstance(e, dict) and "target" in e for e in v):
+        lab = "-".join(str(e["target"]).split(".", 1)[-1] for e in v) or "no_events"
+    elif key == "sensors" and isinstance(v, dict):
+        parts, measured = list(v.get("signals") or {}), v.get("measured")
+        if measured is not None and "v" not in measured:
+            parts.append("est")
+        elif measured is not None and len(measured) < 7:
+            parts.append("only-" + "-".join(measured))
+        lab = "-".join(parts) or "ideal"
+    elif isinstance(v, dict) and all(isinstance(x, (int, float, str)) for x in v.values()):
+        lab = "_".join(x if isinstance(x, str) else f"{k}{x:g}" for k, x in v.items()) or f"{tail}_default"
+    else:
+        return None
+    return lab if re.fullmatch(r"[A-Za-z0-9_.-]+", lab) else None
+
+
+def describe_value(v) -> str:
+    """A study parameter's value in one line (YAML flow style)."""
+    import yaml
+
+    if isinstance(v, (list, dict)):
+        return yaml.safe_dump(v, default_flow_style=True, width=10**9, sort_keys=False).strip()
+    return f"{v:g}" if isinstance(v, float) else str(v)
 
 
 STUDY_COLUMNS = [("convergence_time_s", "convergence [s]", 1.0), ("overshoot_percent", "overshoot [%]", 1.0),
@@ -390,24 +621,61 @@ def study_claims(scenarios, rows) -> list[dict]:
     return out
 
 
-def _study_section(scenarios, rows, sclaims) -> list[str]:
-    pts = {sc.name: sc._study["params"] for sc in scenarios if hasattr(sc, "_study")}
-    if not pts:
-        return []
-    keys = list(next(iter(pts.values())))
-    L = ["", "## Side by side", "",
-         "Per run: the paper's metrics, the input chattering (total variation of u per second) and the "
-         f"output chattering (RMS of e on the holds, high-passed above {CHATTER_CUTOFF_HZ:g} Hz); "
-         "definitions in docs/metrics.md.", "",
-         "| " + " | ".join(keys) + " | controller | " + " | ".join(c[1] for c in STUDY_COLUMNS) + " |",
-         "|" + "---|" * (len(keys) + 1 + len(STUDY_COLUMNS))]
+def _study_table(members, rows) -> list[str]:
+    """One study's runs, a row each: its parameter values (labels), the controller, the metrics."""
+    pts = {sc.name: sc._study["params"] for sc in members}
+    labs = {sc.name: sc._study["labels"] for sc in members}
+    keys = list(members[0]._study["params"])
+    L = _legend(members, keys)
+    est = any(r.get("estimation") for r in rows if r["scenario"] in pts)
+    extra = ["v estimate RMS error [mm/s]", "a estimate RMS error [m/s²]"] if est else []
+    if est:
+        L += ["The estimate columns: the RMS over the run of the v and a that the controller's process "
+              "estimated from the sampled y (`sensors.measured`), against the plant's own; — where v and a "
+              "were measured.", ""]
+    L += ["| " + " | ".join(keys) + " | controller | " + " | ".join([c[1] for c in STUDY_COLUMNS] + extra)
+          + " |", "|" + "---|" * (len(keys) + 1 + len(STUDY_COLUMNS) + len(extra))]
     for r in rows:
         if r["scenario"] not in pts:
             continue
-        p = pts[r["scenario"]]
+        p, lab = pts[r["scenario"]], labs[r["scenario"]]
         cells = [_fmt(r["metrics"].get(k), s, 4) if r["metrics"] else "—" for k, _, s in STUDY_COLUMNS]
-        L.append("| " + " | ".join(f"{p[k]:g}" if isinstance(p[k], float) else str(p[k]) for k in keys)
+        if est:
+            e = r.get("estimation") or {}
+            cells += [_fmt(e.get("v_rms_m_s"), 1e3, 3), _fmt(e.get("a_rms_m_s2"), 1.0, 3)]
+        L.append("| " + " | ".join(f"{p[k]:g}" if isinstance(p[k], float) else lab[k] for k in keys)
                  + f" | {r['controller']} | " + " | ".join(cells) + " |")
+    return L
+
+
+def _legend(scenarios, keys) -> list[str]:
+    """What each label of a non-numeric study parameter stands for."""
+    seen: dict[str, dict[str, object]] = {}
+    for sc in scenarios:
+        if hasattr(sc, "_study"):
+            for k in keys:
+                v = sc._study["params"][k]
+                if not isinstance(v, (float, int)):
+                    seen.setdefault(k, {})[sc._study["labels"][k]] = v
+    L = []
+    for k, items in seen.items():
+        L += [f"`{k}`:", ""] + [f"- `{lab}`: `{describe_value(v)}`" for lab, v in items.items()] + [""]
+    return L
+
+
+def _study_section(scenarios, rows, sclaims) -> list[str]:
+    studies = list(dict.fromkeys(sc._study["name"] for sc in scenarios if hasattr(sc, "_study")))
+    if not studies:
+        return []
+    L = ["", "## Side by side", "",
+         "Per run: the paper's metrics, the input chattering (total variation of u per second) and the "
+         f"output chattering (RMS of e on the holds, high-passed above {CHATTER_CUTOFF_HZ:g} Hz); "
+         "definitions in docs/metrics.md.", ""]
+    for name in studies:
+        members = [sc for sc in scenarios if hasattr(sc, "_study") and sc._study["name"] == name]
+        if len(studies) > 1:
+            L += [f"### {name}", ""]
+        L += _study_table(members, rows)
     if sclaims:
         names = list(dict.fromkeys(n for c in sclaims for n in c["checks"]))
         for h in dict.fromkeys(c["h"] for c in sclaims):

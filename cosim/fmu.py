@@ -425,11 +425,26 @@ def once_per_process(md, kind: str) -> bool:
 _INSTANTIATED_ONCE: set[str] = set()
 
 
+def no_interface(md) -> tuple[str, str] | None:
+    """(problem, fix) when the FMU offers no interface this testbench runs (neither co-simulation
+    nor model exchange), naming FMI 3's ScheduledExecution when that is all it offers; else None."""
+    if md.coSimulation or md.modelExchange:
+        return None
+    scheduled = getattr(md, "scheduledExecution", None)
+    if scheduled is not None:
+        return (f"the FMU offers only the FMI 3 ScheduledExecution interface (model identifier "
+                f"'{scheduled.modelIdentifier}'), which this testbench does not support: it runs "
+                f"co-simulation and model exchange FMUs",
+                "export the model with a CoSimulation or ModelExchange interface")
+    return "the FMU declares neither co-simulation nor model exchange", "re-export it with an interface"
+
+
 def choose_kind(md, kind: str, path: Path) -> str:
     """The FMI interface to use: 'CoSimulation' or 'ModelExchange' ('auto' prefers co-simulation)."""
     have = [k for k, iface in (("CoSimulation", md.coSimulation), ("ModelExchange", md.modelExchange)) if iface]
-    if not have:
-        raise CosimError(f"{path}: the FMU declares neither co-simulation nor model exchange")
+    missing = no_interface(md)
+    if missing:
+        raise CosimError(f"{path}: {missing[0]} ({missing[1]})")
     if kind == "auto":
         return have[0]
     if kind not in have:

@@ -3,6 +3,7 @@ Fig. 5 (u_P and u_N); one run, or several runs overlaid."""
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 
 import matplotlib
@@ -14,21 +15,38 @@ _GRID = {"left": 0.11, "right": 0.97, "top": 0.94, "bottom": 0.08, "hspace": 0.1
 _COLORS = ["tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown"]
 
 
-_MARKS: list[float] = []  # event times drawn on the figures run_figures makes (see mark_events)
+_MARKS: list[float] = []  # event times drawn on every time-axis figure made inside events_marked()
 
 
 def mark_events(axes, times, label: bool = True) -> None:
-    """Draw each event time as a dotted vertical line on every axis (labelled on the first)."""
+    """Draw each event time as a dotted vertical line on every axis (labelled on the first of each
+    column of axes); an axis zoomed on part of the run keeps its zoom and shows only its events."""
     for j, ax in enumerate(axes):
+        lo, hi = ax.get_xlim()
+        top = ax.get_subplotspec() is None or ax.get_subplotspec().is_first_row()
         for i, t in enumerate(times):
+            if not lo <= t <= hi:
+                continue
             ax.axvline(t, color="0.35", ls=":", lw=1.0, zorder=0)
-            if label and j == 0:
+            if label and top:
                 ax.annotate(f"E{i}", (t, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -10),
                             textcoords="offset points", fontsize=7, color="0.3")
+        ax.set_xlim(lo, hi)
 
 
-def _save(fig, path: Path) -> Path:
-    if _MARKS:
+@contextmanager
+def events_marked(times):
+    """Within this block, the time-axis figures (position, pressures, voltages, chattering) mark
+    each event time [s] with a dotted line labelled E0, E1, ..."""
+    _MARKS[:] = list(times)
+    try:
+        yield
+    finally:
+        _MARKS.clear()
+
+
+def _save(fig, path: Path, marks: bool = True) -> Path:
+    if _MARKS and marks:
         mark_events(fig.axes, _MARKS)
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -93,13 +111,10 @@ def fig_voltages(runs: dict[str, dict], path: Path, title: str = "") -> Path:
 def run_figures(data: dict, out_dir: Path, title: str = "", events=()) -> list[Path]:
     """The paper's figures of one run; ``events``: times [s] drawn as markers (E0, E1, ...)."""
     runs = {title.split("/")[-1].strip() or "run": data}
-    _MARKS[:] = list(events)
-    try:
+    with events_marked(events):
         return [fig_position(runs, out_dir / "fig3_position.png", title),
                 fig_pressures(runs, out_dir / "fig4_pressures.png", title),
                 fig_voltages(runs, out_dir / "fig5_voltages.png", title)]
-    finally:
-        _MARKS.clear()
 
 
 def fig_summary(rows: list[dict], path: Path) -> Path:
@@ -125,7 +140,7 @@ def fig_summary(rows: list[dict], path: Path) -> Path:
         ax.set_title(label, fontsize=9)
         ax.grid(axis="y", alpha=0.3)
     axes[0].legend(fontsize=8)
-    return _save(fig, path)
+    return _save(fig, path, marks=False)  # a bar chart: no time axis
 
 
 def fig_chattering(runs: dict[str, dict], path: Path, title: str = "", hold: tuple[float, float] = (0.475, 0.65)) -> Path:

@@ -26,15 +26,49 @@ def _safe(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in name)
 
 
-def pass_rates(df, criteria: dict) -> list[dict]:
-    """One row per controller: runs, ok, overall pass rate and the rate of each criterion.
-    A failed run fails every criterion; a NaN metric fails its bound."""
+def gate_passed(df, criteria: dict, known: dict):
+    """Per run (a boolean Series aligned with df): the gate of ``cosim compare`` -- every criterion
+    of its controller holds, or its value lies within the criterion's known-deviation band
+    (``known``: '<controller>.<metric>' -> the deviation). A failed run fails; NaN where the
+    controller has no criteria."""
+    from .metrics import deviation_check
+
     out = []
+    for _, r in df.iterrows():
+        crit = criteria.get(r["controller"], {})
+        if not crit:
+            out.append(math.nan)
+            continue
+        ok = r["status"] == "ok"
+        for m in crit if ok else ():
+            if _truthy_one(r.get(f"pass.{m}")):
+                continue
+            dev = known.get(f"{r['controller']}.{m}")
+            if dev is None or not deviation_check(r.get(m), dev)["within"]:
+                ok = False
+                break
+        out.append(bool(ok))
+    import pandas as pd
+
+    return pd.Series(out, index=df.index, dtype=object)
+
+
+def _truthy_one(v) -> bool:
+    return v is True or str(v).strip().lower() == "true"
+
+
+def pass_rates(df, criteria: dict, known: dict | None = None) -> list[dict]:
+    """One row per controller: runs, ok, overall pass rate, the gate's pass rate (criteria holding
+    or within their known-deviation band, gate_passed) and the rate of each criterion. A failed run
+    fails every criterion; a NaN metric fails its bound."""
+    out = []
+    gate = gate_passed(df, criteria, known or {})
     for ctrl in sorted(df["controller"].unique()):
         d = df[df["controller"] == ctrl]
         row = {"controller": ctrl, "runs": int(len(d)), "ok": int((d["status"] == "ok").sum())}
         crit = criteria.get(ctrl, {})
         row["passed"] = float(_truthy(d["passed"]).mean()) if len(d) and crit else math.nan
+        row["gate"] = float(gate[d.index].astype(float).mean()) if len(d) and crit else math.nan
         for m in sorted({x for c in criteria.values() for x in c}):
             col = f"pass.{m}"
             row[m] = float(_truthy(d[col]).mean()) if m in crit and col in d and len(d) else math.nan
@@ -51,8 +85,9 @@ def write_report(sw, result) -> Path:
 
     out_dir = Path(result.directory)
     df = read_runs(out_dir)
-    figs = figures(sw, df, out_dir / "figures")
-    rates = pass_rates(df, sw.criteria)
+    known = _known(sw)
+    figs = figures(sw, df, out_dir / "figures") + passrate_figures(sw, df, out_dir / "figures", known)
+    rates = pass_rates(df, sw.criteria, known)
     _write_passrate_csv(out_dir / "passrate.csv", rates, sw.criteria)
     text = summary_markdown(sw, result, df, rates, figs)
     tmp = out_dir / "summary.md.tmp"
@@ -64,7 +99,7 @@ def write_report(sw, result) -> Path:
 def _write_passrate_csv(path: Path, rates: list[dict], criteria: dict) -> None:
     import csv
 
-    cols = ["controller", "runs", "ok", "passed"] + sorted({x for c in criteria.values() for x in c})
+    cols = ["controller", "runs", "ok", "passed", "gate"] + sorted({x for c in criteria.values() for x in c})
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=cols)
         w.writeheader()
@@ -135,6 +170,93 @@ def figures(sw, df, fig_dir: Path) -> list[Path]:
     return paths
 
 
+def _known(sw) -> dict:
+    """The base scenario's known deviations of the swept controllers' criteria."""
+    return {k: v for k, v in (sw.base_data.get("known_deviations") or {}).items()
+            if k.partition(".")[0] in sw.criteria and k.partition(".")[2] in sw.criteria[k.partition(".")[0]]}
+
+
+def passrate_figures(sw, df, fig_dir: Path, known: dict) -> list[Path]:
+    """One figure per varied numeric parameter: the pass-rate curve per controller. The first panel
+    is the gate (every criterion holds or stays within its accepted band, gate_passed), the others
+    the criteria that fail somewhere, each the share of runs that meet its bound. Grid and list
+    parameters: the share over the other parameters at each value; random ones: per quantile bin."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    crit_all = sorted({m for c in sw.criteria.values() for m in c})
+    if df.empty or not crit_all:
+        return []
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    df = df.assign(_gate=gate_passed(df, sw.criteria, known).map(lambda v: float(v) if v == v else math.nan))
+    from .metrics import deviation_check
+
+    for m in crit_all:  # the bound holds, or (with a known deviation) the value stays within its band
+        col = f"pass.{m}"
+        df[f"_p.{m}"] = [float(st == "ok" and (_truthy_one(r.get(col)) or (
+            f"{r['controller']}.{m}" in known and deviation_check(r.get(m), known[f"{r['controller']}.{m}"])["within"])))
+            for (_, r), st in zip(df.iterrows(), df["status"])]
+    failing = [m for m in crit_all if (df[f"_p.{m}"] < 1.0).any()]
+    accepted = {m for m in crit_all if any(k.partition(".")[2] == m for k in known)}
+    panels = [("_gate", "all criteria (gate)")] + [
+        (f"_p.{m}", f"{m} (or within its accepted band)" if m in accepted else m) for m in failing]
+    ctrls = sorted(c for c in df["controller"].unique() if sw.criteria.get(c))
+    colors = {c: f"C{i}" for i, c in enumerate(sorted(df["controller"].unique()))}
+    paths = []
+    for pname, pspec in sw.spec.parameters.items():
+        if pname not in df.columns or not np.issubdtype(df[pname].dtype, np.number):
+            continue
+        ncol = min(3, len(panels))
+        nrow = int(math.ceil(len(panels) / ncol))
+        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.0 * nrow), squeeze=False)
+        for ax, (col, title) in zip(axes.flat, panels):
+            for c in ctrls:
+                d = df[df["controller"] == c]
+                x, y = d[pname].to_numpy(float), d[col].to_numpy(float)
+                if pspec.random:
+                    xs, rate = _binned_rate(x, y)
+                else:
+                    xs = np.unique(x[np.isfinite(x)])
+                    rate = np.array([np.nanmean(y[x == v]) for v in xs])
+                ax.plot(xs, 100 * rate, "o-", color=colors[c], label=c, ms=4,
+                        lw=2.0 if col == "_gate" else 1.2)
+            ax.set_ylim(-5, 105)
+            ax.set_title(title, fontsize=9)
+            ax.set_ylabel("runs passing [%]", fontsize=8)
+            ax.set_xlabel(pname, fontsize=8)
+            ax.tick_params(labelsize=7)
+            ax.grid(True, alpha=0.3)
+        for ax in list(axes.flat)[len(panels):]:
+            ax.set_visible(False)
+        axes.flat[0].legend(fontsize=7)
+        kind = "per quantile bin" if pspec.random else "share of the runs at each value, over the other parameters"
+        fig.suptitle(f"{sw.name}: pass rate against {pname} ({kind})", fontsize=10)
+        fig.tight_layout()
+        p = fig_dir / f"passrate_vs_{_safe(pname)}.png"
+        fig.savefig(p, dpi=90)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+def _binned_rate(x, y, nbins: int = 5):
+    good = np.isfinite(x) & np.isfinite(y)
+    x, y = x[good], y[good]
+    if len(x) < 2:
+        return np.array([]), np.array([])
+    nb = max(1, min(nbins, len(x) // 3))
+    edges = np.quantile(x, np.linspace(0, 1, nb + 1))
+    xb, rate = [], []
+    for i in range(nb):
+        sel = (x >= edges[i]) & ((x <= edges[i + 1]) if i == nb - 1 else (x < edges[i + 1]))
+        if sel.any():
+            xb.append(float(np.median(x[sel])))
+            rate.append(float(y[sel].mean()))
+    return np.array(xb), np.array(rate)
+
+
 def _binned(x, y, nbins: int = 5):
     good = np.isfinite(x) & np.isfinite(y)
     x, y = x[good], y[good]
@@ -187,12 +309,14 @@ def summary_markdown(sw, result, df, rates, figs) -> str:
     crit_names = sorted({x for c in sw.criteria.values() for x in c})
     lines += ["", "## Acceptance criteria: pass rate", ""]
     if crit_names:
-        lines += ["Criteria are the base scenario's, per controller; a failed run fails every criterion.", "",
-                  "| controller | runs | ok | all criteria | " + " | ".join(f"`{m}`" for m in crit_names) + " |",
-                  "|---|---:|---:|---:|" + "---:|" * len(crit_names)]
+        lines += ["Criteria are the base scenario's, per controller; a failed run fails every criterion. "
+                  "*all criteria*: every bound holds; *gate*: every bound holds or its value stays within the "
+                  "criterion's accepted band (a known deviation of the base), as `cosim compare` judges a run.", "",
+                  "| controller | runs | ok | all criteria | gate | " + " | ".join(f"`{m}`" for m in crit_names) + " |",
+                  "|---|---:|---:|---:|---:|" + "---:|" * len(crit_names)]
         for r in rates:
             cells = [_pct(r[m]) for m in crit_names]
-            lines.append(f"| {r['controller']} | {r['runs']} | {r['ok']} | {_pct(r['passed'])} | "
+            lines.append(f"| {r['controller']} | {r['runs']} | {r['ok']} | {_pct(r['passed'])} | {_pct(r['gate'])} | "
                          + " | ".join(cells) + " |")
         lines += ["", "Bounds: " + "; ".join(
             f"{c}: " + ", ".join(f"{m} {_bound(b)}" for m, b in cr.items()) for c, cr in sw.criteria.items() if cr)]

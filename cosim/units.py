@@ -57,6 +57,11 @@ _KNOWN = {u.name: u for u in [
     _u("W/(m2.K)", kg=1, s=-3, K=-1), _u("W/(m2*K)", kg=1, s=-3, K=-1),
     _u("J/(kg.K)", m=2, s=-2, K=-1), _u("J/(kg*K)", m=2, s=-2, K=-1),
     _u("rad", rad=1), _u("rad/s", rad=1, s=-1), _u("Hz", s=-1), _u("1/s", s=-1),
+    # ISO 6358 sonic conductance C (volume flow per pressure: the leaks' C_leak_*): the catalogue
+    # unit dm3/(s.bar) = 1e-3 m3 / (s * 1e5 Pa) = 1e-8 m3/(s.Pa), and its SI unit m3/(s.Pa) = m4.s/kg
+    _u("m3/(s.Pa)", kg=-1, m=4, s=1), _u("m3/(s*Pa)", kg=-1, m=4, s=1),
+    _u("dm3/(s.bar)", 1e-3 / 1e5, kg=-1, m=4, s=1), _u("dm3/(s*bar)", 1e-3 / 1e5, kg=-1, m=4, s=1),
+    _u("l/(s.bar)", 1e-3 / 1e5, kg=-1, m=4, s=1), _u("L/(s.bar)", 1e-3 / 1e5, kg=-1, m=4, s=1),
 ]}
 
 

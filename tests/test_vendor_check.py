@@ -177,6 +177,23 @@ def test_scheduled_execution_only_fmu_is_named_as_unsupported(scheduled_only, ca
     assert "neither co-simulation nor model exchange" not in out
 
 
+def test_run_on_a_scheduled_execution_only_fmu_names_the_interface(scheduled_only, capsys, tmp_path):
+    """cosim run (cosim/fmu.py choose_kind) says what cosim check says, before anything runs."""
+    scen = tmp_path / "clocks.yaml"
+    scen.write_text(yaml.safe_dump({"name": "clocks", "plant": {"fmu": str(scheduled_only)},
+                                    "time": {"stop": 0.01, "step": 0.001}, "controllers": [{"name": "CF", "cf": {}}]}))
+    rc = main(["run", str(scen), "--out", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert str(scheduled_only) in err
+    assert ("the FMU offers only the FMI 3 ScheduledExecution interface (model identifier 'Clocks'), "
+            "which this testbench does not support") in err
+    assert "export the model with a CoSimulation or ModelExchange interface" in err
+    assert "neither co-simulation nor model exchange" not in err
+    assert not (tmp_path / "out").exists()
+
+
 def test_check_json_carries_the_same_findings(fmus, scheduled_only, capsys, tmp_path):
     import json
 
