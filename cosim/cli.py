@@ -222,6 +222,9 @@ def summary_table(results) -> str:
 def cmd_validate(args) -> int:
     sc = _load(args)
     from .api import run_names
+    from .master import check_events
+
+    check_events(sc)  # events against the plant FMU's variables, as a run checks them
 
     print(f"{args.scenario}: valid scenario '{sc.name}' "
           f"({len(run_names(sc))} run(s): {', '.join(run_names(sc))}; "

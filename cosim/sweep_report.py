@@ -193,11 +193,12 @@ def passrate_figures(sw, df, fig_dir: Path, known: dict) -> list[Path]:
     df = df.assign(_gate=gate_passed(df, sw.criteria, known).map(lambda v: float(v) if v == v else math.nan))
     from .metrics import deviation_check
 
-    for m in crit_all:  # the bound holds, or (with a known deviation) the value stays within its band
-        col = f"pass.{m}"
-        df[f"_p.{m}"] = [float(st == "ok" and (_truthy_one(r.get(col)) or (
-            f"{r['controller']}.{m}" in known and deviation_check(r.get(m), known[f"{r['controller']}.{m}"])["within"])))
-            for (_, r), st in zip(df.iterrows(), df["status"])]
+    for m in crit_all:  # the bound holds, or (with a known deviation) the value stays within its band;
+        col = f"pass.{m}"  # NaN for a controller without this criterion
+        df[f"_p.{m}"] = [math.nan if m not in sw.criteria.get(r["controller"], {}) else float(
+            r["status"] == "ok" and (_truthy_one(r.get(col)) or (
+                f"{r['controller']}.{m}" in known and deviation_check(r.get(m), known[f"{r['controller']}.{m}"])["within"])))
+            for _, r in df.iterrows()]
     failing = [m for m in crit_all if (df[f"_p.{m}"] < 1.0).any()]
     accepted = {m for m in crit_all if any(k.partition(".")[2] == m for k in known)}
     panels = [("_gate", "all criteria (gate)")] + [
@@ -215,6 +216,8 @@ def passrate_figures(sw, df, fig_dir: Path, known: dict) -> list[Path]:
             for c in ctrls:
                 d = df[df["controller"] == c]
                 x, y = d[pname].to_numpy(float), d[col].to_numpy(float)
+                if not np.isfinite(y).any():
+                    continue
                 if pspec.random:
                     xs, rate = _binned_rate(x, y)
                 else:

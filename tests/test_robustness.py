@@ -83,6 +83,31 @@ def test_a_non_tracking_input_misses_the_bounds(tmp_path):
     assert np.abs(d["e"][d["time"] >= 0.25]).min() > 15e-3
 
 
+def test_the_worked_example_of_the_docs_validates_and_its_mistakes_are_named(tmp_path, capsys):
+    """docs/scenarios.md, "A worked example": cosim validate accepts it, after checking its events
+    against the plant FMU; a wrong target or unit is one line naming the file, line and field."""
+    from cosim.cli import main
+
+    text = (ROOT / "docs" / "scenarios.md").read_text().split("## A worked example")[1]
+    text = text.split("```yaml\n")[1].split("```")[0]
+    good = tmp_path / "rig_faults.yaml"
+    good.write_text(text)
+    assert main(["validate", str(good)]) == 0
+    sc = load_scenario(good)
+    assert [e.target for e in sc.events] == ["plant.p_supply", "plant.C_leak_PN", "plant.F_load"]
+    assert sc.sensors.measured == ["y", "p_P", "p_N"] and sc.sensors.estimator.kind == "finite_difference"
+    line = next(i for i, ln in enumerate(text.splitlines(), 1) if "C_leak_PN" in ln)
+    for bad, message in [(text.replace("plant.C_leak_PN", "plant.C_leak_XX"), "events[1].target: 'C_leak_XX' is not a variable"),
+                         (text.replace("unit: dm3/(s.bar)", "unit: bar"), "events[1].value: unit 'bar' cannot be converted to 'm3/(s.Pa)'")]:
+        p = tmp_path / "bad.yaml"
+        p.write_text(bad)
+        capsys.readouterr()
+        assert main(["validate", str(p)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err == f"cosim: error: {p}:{line}: {message}" or (err.startswith(f"cosim: error: {p}:{line}: ")
+                                                                 and message in err and "\n" not in err)
+
+
 # -- ISO 6358 conductance units ---------------------------------------------------------------------
 
 def test_leak_conductance_in_iso6358_units():
