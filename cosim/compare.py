@@ -171,13 +171,14 @@ def compare(paths: list[str], overrides: list[str], out: Path, reference: str | 
             if save_reference_dir and res.complete:
                 save_reference(res.directory, Path(save_reference_dir) / sc.name / spec.name)
             rows.append(row)
-    for sc in scenarios:
+    for sc in scenarios:  # per run: its response to each event, and the errors of estimated v, a
         for r in rows:
             if r["scenario"] == sc.name and r["directory"] and r["complete"]:
-                d = disturbances(sc, Path(r["directory"]))
+                data = read_timeseries(Path(r["directory"]) / "timeseries.csv")
+                d = disturbances(sc, Path(r["directory"]), data)
                 if d:
                     r["disturbances"] = d
-                est = estimation_errors(Path(r["directory"]))
+                est = estimation_errors(data)
                 if est:
                     r["estimation"] = est
     claims = paper_claims(rows, claim_devs)
@@ -254,8 +255,9 @@ def disturbance_response(t, e, at: float, until: float, band: float) -> dict:
     return out
 
 
-def disturbances(sc, run_dir: Path) -> list[dict]:
-    """The response of one run to each of its events (disturbance_response), with the event."""
+def disturbances(sc, run_dir: Path, data: dict) -> list[dict]:
+    """The response of one run (its directory, its time series ``data``) to each of its events
+    (disturbance_response), with the event as its manifest.json lists it."""
     from controller.trajectory import trajectory_from_spec
 
     from .master import metric_settings
@@ -265,9 +267,8 @@ def disturbances(sc, run_dir: Path) -> list[dict]:
     except (OSError, ValueError):
         return []
     events = [e for e in man.get("events") or [] if e.get("applied_at_s") is not None]
-    if not events:
+    if not events or len(data["time"]) < 2:
         return []
-    data = read_timeseries(run_dir / "timeseries.csv")
     t, e = data["time"], data["e"]
     traj = trajectory_from_spec(sc.reference)
     band = metric_settings(sc, traj)[0]
@@ -283,13 +284,9 @@ def disturbances(sc, run_dir: Path) -> list[dict]:
     return out
 
 
-def estimation_errors(run_dir: Path) -> dict | None:
-    """RMS error over the run of the v and a the controller's process estimated from y
-    (``v_est``, ``a_est``, recorded with sensors.measured) against the plant's own v and a."""
-    f = run_dir / "timeseries.csv"
-    if not f.is_file():
-        return None
-    data = read_timeseries(f)
+def estimation_errors(data: dict) -> dict | None:
+    """RMS error over a run (its time series ``data``) of the v and a the controller's process
+    estimated from y (``v_est``, ``a_est``, recorded with sensors.measured) against the plant's own."""
     if "v_est" not in data or "a_est" not in data:
         return None
     return {"v_rms_m_s": float(np.sqrt(np.mean((data["v_est"] - data["v"]) ** 2))),
