@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 import zipfile
-from ctypes import byref
 
 import numpy as np
 import pytest
@@ -54,12 +53,8 @@ class Instance:
         cb.logger = fmi2CallbackLoggerTYPE(self._log)
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(byref(cb))
-        except Exception:  # pragma: no cover - fmpy without the proxy library
-            pass
+        # no fmpy logger proxy: the plant passes each message as a format string with no arguments
+        # ('%' escaped), and the proxy is process-wide (it would outlive this instance's callback)
         self._cb = cb
         self.s = FMU2Slave(guid=md.guid, unzipDirectory=unzip_dir,
                            modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
