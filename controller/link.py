@@ -1,24 +1,28 @@
-"""Master side of the controller link, and the wire protocol (version 1). Standard library + numpy.
+"""Master side of the controller link, and the wire protocol (version 2). Standard library + numpy.
 
-Protocol v1 (all little-endian). Every frame = 8-byte header + payload:
+docs/protocol.md is the specification; in short (all little-endian), every frame is an 8-byte
+header followed by its payload:
 
-    header  "<2sBBI": magic b"PC", version 1, type, payload length (bytes, <= MAX_PAYLOAD)
+    header  "<2sBBI": magic b"PC", version 2, type, payload length (bytes, <= MAX_PAYLOAD)
 
-    type 1 HELLO   master -> server  JSON {"protocol": 1, "config": {...}}
-    type 2 READY   server -> master  JSON {"protocol": 1, "output_names": [...], "pid": ..., "info": {...}}
-    type 3 STEP    master -> server  "<Q8d"  seq, t, y, v, a, p_P, p_N, T_P, T_N        (72 bytes)
-    type 4 OUTPUT  server -> master  "<Q{n}d" seq, outputs aligned with output_names  (8 + 8 n bytes)
-    type 5 ERROR   either way        "<Q" seq (0 if none) + UTF-8 one-line message
-    type 6 BYE     master -> server  empty; the server closes and exits
+    type 1 HELLO      master -> server  JSON {"protocol": 2, "auth": "none"|"hmac-sha256", "nonce": hex}
+    type 7 CHALLENGE  server -> master  JSON {"protocol": 2, "auth": ..., "nonce": hex[, "proof": hex]}
+    type 8 CONFIG     master -> server  JSON {"config": {...}, "transport": "socket"|"shm"[, "proof": hex][, "law": {...}]}
+    type 2 READY      server -> master  JSON {"protocol": 2, "output_names": [...], "pid": n, "info": {...}, "transport": ...}
+    type 3 STEP       master -> server  "<Q8d"  seq, t, y, v, a, p_P, p_N, T_P, T_N        (72 bytes)
+    type 4 OUTPUT     server -> master  "<Q{n}d" seq, outputs aligned with output_names  (8 + 8 n bytes)
+    type 5 ERROR      either way        "<Q" seq (0 if none) + UTF-8 one-line message
+    type 6 BYE        master -> server  empty; the server ends the session
 
-The last output is always "compute_us", the server-side compute time of the step (µs).
-A malformed frame (bad magic/version, oversized, wrong STEP size, unknown type, STEP before HELLO)
-gets an ERROR frame and the server goes on serving. The server exits when the master closes the
-connection, when the master's process disappears, or after an idle timeout. Both sides spin on a
-non-blocking recv for a short time (spin_us) before falling back to poll() with a timeout.
+The last output is always "compute_us", the server-side compute time of the step (µs). With a key
+on both sides, CHALLENGE and CONFIG carry HMAC-SHA256 proofs over both nonces (controller/keys.py).
+With transport "shm" the per-step frames travel through a shared-memory mailbox (controller/shm.py)
+and the socket stays open to tell either side that the other has gone.
 """
 from __future__ import annotations
 
+import array
+import ipaddress
 import json
 import os
 import select
@@ -34,18 +38,21 @@ import weakref
 
 import numpy as np
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 MAGIC = b"PC"
 HEADER = struct.Struct("<2sBBI")
-HELLO, READY, STEP, OUTPUT, ERROR, BYE = 1, 2, 3, 4, 5, 6
-MSG_NAMES = {HELLO: "HELLO", READY: "READY", STEP: "STEP", OUTPUT: "OUTPUT", ERROR: "ERROR", BYE: "BYE"}
+HELLO, READY, STEP, OUTPUT, ERROR, BYE, CHALLENGE, CONFIG = 1, 2, 3, 4, 5, 6, 7, 8
+MSG_NAMES = {HELLO: "HELLO", READY: "READY", STEP: "STEP", OUTPUT: "OUTPUT", ERROR: "ERROR", BYE: "BYE",
+             CHALLENGE: "CHALLENGE", CONFIG: "CONFIG"}
 N_MEAS = 7
 MEAS_NAMES = ("y", "v", "a", "p_P", "p_N", "T_P", "T_N")
 STEP_FRAME = struct.Struct("<2sBBIQ8d")       # header + seq + t + 7 measurements
-STEP_PAYLOAD = STEP_FRAME.size - HEADER.size  # 72
+STEP_BODY = struct.Struct("<Q8d")
+STEP_PAYLOAD = STEP_BODY.size                 # 72
 SEQ = struct.Struct("<Q")
 MAX_PAYLOAD = 1 << 20
 DEFAULT_SPIN_US = 200.0
+_ANC_SPACE = socket.CMSG_SPACE(4 * 4) if hasattr(socket, "CMSG_SPACE") else 0
 
 
 _yield = getattr(os, "sched_yield", lambda: None)
@@ -59,33 +66,81 @@ class ProtocolError(Exception):
     pass
 
 
+class VersionMismatch(ProtocolError):
+    """A well-formed frame of another protocol version; `message` is its text if it was an ERROR."""
+
+    def __init__(self, version: int, msg_type: int, message: str | None):
+        self.version, self.msg_type, self.message = version, msg_type, message
+        text = f"protocol version {version} is not supported (this side speaks version {PROTOCOL_VERSION})"
+        super().__init__(text + (f"; the peer says: {message}" if message else ""))
+
+
 class PeerClosed(Exception):
     pass
 
 
-def frame(msg_type: int, payload: bytes = b"") -> bytes:
-    return HEADER.pack(MAGIC, PROTOCOL_VERSION, msg_type, len(payload)) + payload
+def frame(msg_type: int, payload: bytes = b"", version: int = PROTOCOL_VERSION) -> bytes:
+    return HEADER.pack(MAGIC, version, msg_type, len(payload)) + payload
 
 
-def error_frame(seq: int, message: str) -> bytes:
-    return frame(ERROR, SEQ.pack(seq) + message.encode("utf-8", "replace"))
+def error_frame(seq: int, message: str, version: int = PROTOCOL_VERSION) -> bytes:
+    return frame(ERROR, SEQ.pack(seq) + message.encode("utf-8", "replace"), version)
+
+
+def error_text(body) -> str:
+    return bytes(body[SEQ.size:]).decode("utf-8", "replace")
+
+
+def json_frame(msg_type: int, obj: dict) -> bytes:
+    return frame(msg_type, json.dumps(obj, separators=(",", ":")).encode())
 
 
 def parse_address(address: str):
-    """"unix:/path" or "tcp:host:port" -> (family, sockaddr)."""
+    """"unix:/path" or "tcp://host:port" (also "tcp:host:port", "tcp://[::1]:port") -> (family, sockaddr)."""
     kind, _, rest = address.partition(":")
+    if rest.startswith("//"):
+        rest = rest[2:]
     if kind == "unix" and rest:
         return socket.AF_UNIX, rest
     if kind == "tcp":
         host, _, port = rest.rpartition(":")
-        return socket.AF_INET, (host or "127.0.0.1", int(port))
-    raise ValueError(f"bad address {address!r}: use unix:/path or tcp:host:port")
+        if not port.isdigit() or int(port) > 65535:
+            raise ValueError(f"bad address {address!r}: the port must be a number 0..65535")
+        host = host or "127.0.0.1"
+        if host.startswith("[") and host.endswith("]"):
+            return socket.AF_INET6, (host[1:-1], int(port))
+        return socket.AF_INET, (host, int(port))
+    raise ValueError(f"bad address {address!r}: use unix:/path or tcp://HOST:PORT")
+
+
+def format_address(family, sockaddr) -> str:
+    if family == socket.AF_UNIX:
+        return f"unix:{sockaddr}"
+    host, port = sockaddr[:2]
+    return f"tcp://[{host}]:{port}" if family == socket.AF_INET6 else f"tcp://{host}:{port}"
+
+
+def is_loopback(host: str) -> bool:
+    """True if every address `host` names is a loopback address."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        pass
+    try:
+        infos = socket.getaddrinfo(host, None)
+    except OSError:
+        return False
+    return bool(infos) and all(ipaddress.ip_address(i[4][0]).is_loopback for i in infos)
 
 
 class FrameReader:
     """Reads whole frames from a non-blocking socket into a preallocated buffer: spin on recv for
-    spin_ns, then poll() with a deadline. read() -> (type, payload memoryview) or raises
-    TimeoutError / PeerClosed."""
+    spin_us, then poll() with a deadline. read() -> (type, payload) or raises TimeoutError,
+    PeerClosed, ProtocolError (malformed: the buffer is dropped) or VersionMismatch (the frame of
+    another version was read whole). With take_fds, file descriptors passed with SCM_RIGHTS are
+    collected in .fds (Unix sockets)."""
 
     def __init__(self, sock: socket.socket, spin_us: float = DEFAULT_SPIN_US, size: int = 1 << 16):
         self.sock = sock
@@ -95,17 +150,29 @@ class FrameReader:
         self.spin_ns = int(spin_us * 1000)
         self.poller = select.poll()
         self.poller.register(sock.fileno(), select.POLLIN | select.POLLERR | select.POLLHUP)
+        self.take_fds = False
+        self.fds: list[int] = []
+
+    def _recv(self):
+        if not self.take_fds:
+            return self.sock.recv_into(self.view[self.n:])
+        k, anc, _flags, _ = self.sock.recvmsg_into([self.view[self.n:]], _ANC_SPACE)
+        for level, kind, data in anc:
+            if level == socket.SOL_SOCKET and kind == socket.SCM_RIGHTS:
+                fds = array.array("i")
+                fds.frombytes(data[: len(data) - len(data) % fds.itemsize])
+                self.fds.extend(fds)
+        return k
 
     def _fill(self, deadline: float):
         """Receive at least one more byte (or raise)."""
-        sock = self.sock
         if self.n == len(self.buf):                   # grow for a large HELLO
             self.buf.extend(bytes(len(self.buf)))
             self.view = memoryview(self.buf)
         spin_end = time.perf_counter_ns() + self.spin_ns
         while True:
             try:
-                k = sock.recv_into(self.view[self.n:])
+                k = self._recv()
             except (BlockingIOError, InterruptedError):
                 if time.perf_counter_ns() < spin_end:
                     # yield: if the peer was scheduled on this very core, let it run now
@@ -129,10 +196,10 @@ class FrameReader:
         while self.n < HEADER.size:
             self._fill(deadline)
         magic, version, msg_type, length = HEADER.unpack_from(self.buf, 0)
-        if magic != MAGIC or version != PROTOCOL_VERSION or length > MAX_PAYLOAD:
+        if magic != MAGIC or length > MAX_PAYLOAD:
             self.n = 0                                  # resynchronise: drop what we hold
             raise ProtocolError(f"malformed frame header (magic={bytes(magic)!r}, version={version}, "
-                                f"length={length}); expected magic b'PC' version {PROTOCOL_VERSION}")
+                                f"length={length}); expected magic b'PC' and length <= {MAX_PAYLOAD}")
         end = HEADER.size + length
         while self.n < end:
             self._fill(deadline)
@@ -145,19 +212,31 @@ class FrameReader:
             rest = bytes(self.view[end:self.n])
             self.n = len(rest)
             self.buf[:self.n] = rest
+        if version != PROTOCOL_VERSION:
+            raise VersionMismatch(version, msg_type, error_text(payload) if msg_type == ERROR else None)
         return msg_type, payload
+
+    def close_fds(self):
+        for fd in self.fds:
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self.fds = []
 
     def discard(self):
         self.n = 0
 
 
-def send_all(sock: socket.socket, data, timeout_s: float):
-    """sendall for a non-blocking socket, with a deadline."""
+def send_all(sock: socket.socket, data, timeout_s: float, fds=()):
+    """sendall for a non-blocking socket, with a deadline; `fds` go with the first byte (SCM_RIGHTS)."""
     view = memoryview(data)
     deadline = time.monotonic() + timeout_s
+    anc = [(socket.SOL_SOCKET, socket.SCM_RIGHTS, array.array("i", fds))] if fds else None
     while view:
         try:
-            k = sock.send(view)
+            k = sock.sendmsg([view], anc) if anc else sock.send(view)
+            anc = None
             view = view[k:]
         except (BlockingIOError, InterruptedError):
             remaining = deadline - time.monotonic()
@@ -165,6 +244,19 @@ def send_all(sock: socket.socket, data, timeout_s: float):
                 raise TimeoutError
             select.select([], [sock], [], remaining)
         except (ConnectionResetError, BrokenPipeError):
+            raise PeerClosed from None
+
+
+def check_open(sock: socket.socket, poller) -> None:
+    """Raise PeerClosed if the peer closed `sock` (or died); bytes waiting on it are discarded (with
+    transport shm the socket carries nothing once the session runs). `poller` polls sock."""
+    if poller.poll(0):
+        try:
+            if not sock.recv(4096):
+                raise PeerClosed
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError:
             raise PeerClosed from None
 
 
@@ -201,6 +293,7 @@ class ControllerLink:
     def __init__(self, sock, name, timeout_s, spin_us, proc=None, tmpdir=None, address=None):
         self.name = name
         self.timeout_s = float(timeout_s)
+        self.spin_us = float(spin_us)
         self.proc = proc
         self._sock = sock
         self._tmpdir = tmpdir
@@ -210,6 +303,8 @@ class ControllerLink:
         self._seq = 0
         self._closed = False
         self._t = None
+        self._mbox = None
+        self.transport = "socket"
         self.output_names: tuple = ()
         self.info: dict = {}
         self.remote_pid = None
@@ -221,16 +316,22 @@ class ControllerLink:
               spin_us: float = DEFAULT_SPIN_US, server_spin_us: float = DEFAULT_SPIN_US,
               idle_timeout_s: float = 600.0, python: str | None = None,
               start_timeout_s: float = 60.0) -> "ControllerLink":
-        """Spawn `python -m controller.serve` on a fresh Unix socket ("unix") or loopback TCP port
-        ("tcp"), send the config and wait for READY. Raises ControllerError.
+        """Spawn `python -m controller.serve` on a fresh Unix socket ("unix"), a loopback TCP port
+        ("tcp") or a Unix socket plus a shared-memory mailbox ("shm"), configure it and wait for
+        READY. Raises ControllerError.
 
         timeout_s bounds each step's reply; start_timeout_s bounds the start-up (interpreter start,
         imports and the design), which on a loaded machine can take seconds."""
         name = str(config.get("name", config.get("controller", "controller")))
-        if transport not in ("unix", "tcp"):
-            raise ValueError("transport must be 'unix' or 'tcp'")
+        if transport not in ("unix", "tcp", "shm"):
+            raise ValueError("transport must be 'unix', 'tcp' or 'shm'")
+        if transport == "shm":
+            from .shm import unsupported_reason
+            reason = unsupported_reason()
+            if reason:
+                raise ControllerError(f"controller {name!r}: {reason} at start")
         tmpdir = tempfile.mkdtemp(prefix="ctl-")
-        listen = f"unix:{os.path.join(tmpdir, 'ctl.sock')}" if transport == "unix" else "tcp:127.0.0.1:0"
+        listen = "tcp://127.0.0.1:0" if transport == "tcp" else f"unix:{os.path.join(tmpdir, 'ctl.sock')}"
         log_path = os.path.join(tmpdir, "stderr.log")
         pkg_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
         env = dict(os.environ)
@@ -281,58 +382,134 @@ class ControllerLink:
         except OSError as exc:
             raise fail(f"cannot connect to {address}: {exc}")
         link = cls(sock, name, timeout_s, spin_us, proc=proc, tmpdir=tmpdir, address=address)
-        link._hello(config, start_timeout_s)
+        link._handshake(config, None, None, transport == "shm", start_timeout_s)
         return link
 
     @classmethod
     def connect(cls, address: str, config: dict, timeout_s: float = 5.0,
-                spin_us: float = DEFAULT_SPIN_US) -> "ControllerLink":
-        """Connect to a server started elsewhere (`python -m controller.serve --listen tcp:0.0.0.0:PORT`)."""
+                spin_us: float = DEFAULT_SPIN_US, key: bytes | None = None, law: dict | None = None,
+                shm: bool = False, start_timeout_s: float = 60.0) -> "ControllerLink":
+        """Connect to a server started elsewhere (`python -m controller.serve --listen tcp://HOST:PORT
+        --key-file F --forever`, or any implementation of docs/protocol.md). `key` (bytes, from
+        controller.keys.read_key_file) authenticates both sides; `law` is the resolved control law
+        for implementations that do not run the design (controller.law); `shm` asks for the
+        shared-memory transport (Unix-socket servers on this machine)."""
         name = str(config.get("name", config.get("controller", "controller")))
+        if shm:
+            from .shm import unsupported_reason
+            reason = unsupported_reason()
+            if reason is None and not address.startswith("unix:"):
+                reason = f"transport shm needs a Unix-socket address on this machine, not {address}"
+            if reason:
+                raise ControllerError(f"controller {name!r}: {reason} at start")
         try:
             sock = cls._open(address, timeout_s)
-        except OSError as exc:
+        except (OSError, ValueError) as exc:
             raise ControllerError(f"controller {name!r}: cannot connect to {address}: {exc} at start") from None
         link = cls(sock, name, timeout_s, spin_us, address=address)
-        link._hello(config)
+        link._handshake(config, key, law, shm, start_timeout_s)
         return link
 
     @staticmethod
     def _open(address, timeout_s):
         family, sockaddr = parse_address(address)
         sock = socket.socket(family, socket.SOCK_STREAM)
-        sock.settimeout(timeout_s)
-        sock.connect(sockaddr)
-        if family == socket.AF_INET:
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        sock.setblocking(False)
+        try:
+            sock.settimeout(timeout_s)
+            sock.connect(sockaddr)
+            if family != socket.AF_UNIX:
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            sock.setblocking(False)
+        except BaseException:
+            sock.close()
+            raise
         return sock
 
-    def _hello(self, config, timeout_s: float | None = None):
-        timeout_s = self.timeout_s if timeout_s is None else timeout_s
+    def _refused(self, what: str) -> ControllerError:
+        self._abort()
+        where = f" at {self.address}" if self.address and self.proc is None else ""
+        return ControllerError(f"controller {self.name!r}{where}: {what} at start")
+
+    def _exchange(self, data: bytes, timeout_s: float, fds=()):
+        """Send one handshake frame and read the answer; ERROR answers raise a one-line refusal."""
         try:
-            payload = json.dumps({"protocol": PROTOCOL_VERSION, "config": config}).encode()
-        except (TypeError, ValueError) as exc:
-            self._abort()
-            raise ControllerError(f"controller {self.name!r}: config is not JSON-able ({exc}) at start") from None
-        try:
-            send_all(self._sock, frame(HELLO, payload), timeout_s)
+            send_all(self._sock, data, timeout_s, fds)
             msg_type, body = self._reader.read(timeout_s)
+        except VersionMismatch as exc:
+            said = f": {exc.message}" if exc.message else ""
+            raise self._refused(f"protocol mismatch: the controller speaks version {exc.version}, this "
+                                f"master speaks version {PROTOCOL_VERSION}{said}") from None
         except Exception as exc:
             raise self._failure(exc, "configuration") from None
         if msg_type == ERROR:
-            msg = bytes(body[SEQ.size:]).decode("utf-8", "replace")
+            return ERROR, error_text(body)
+        try:
+            return msg_type, json.loads(bytes(body).decode("utf-8"))
+        except ValueError:
+            raise self._refused(f"malformed {MSG_NAMES.get(msg_type, msg_type)} (not JSON)") from None
+
+    def _handshake(self, config, key, law, shm, timeout_s):
+        from .keys import decode_nonce, master_proof, new_nonce, proof_matches, server_proof
+
+        nonce = new_nonce()
+        hello = {"protocol": PROTOCOL_VERSION, "auth": "hmac-sha256" if key else "none", "nonce": nonce.hex(),
+                 "master": "pneumatic-cosim"}
+        msg_type, reply = self._exchange(json_frame(HELLO, hello), timeout_s)
+        if msg_type == ERROR:
+            raise self._refused(f"refused by the controller: {reply}")
+        if msg_type != CHALLENGE or not isinstance(reply, dict):
+            raise self._refused(f"expected CHALLENGE, got message type {msg_type}")
+        server_nonce = decode_nonce(reply.get("nonce"))
+        if reply.get("protocol") != PROTOCOL_VERSION or server_nonce is None:
+            raise self._refused(f"malformed CHALLENGE (protocol {reply.get('protocol')!r}, nonce {reply.get('nonce')!r})")
+        if key is not None:
+            if reply.get("auth") != "hmac-sha256":
+                raise self._refused("the controller did not authenticate itself (it has no key)")
+            if not proof_matches(server_proof(key, nonce, server_nonce), reply.get("proof")):
+                try:
+                    send_all(self._sock, error_frame(0, "authentication failed: the controller's proof does "
+                                                        "not match the master's key"), 1.0)
+                except Exception:
+                    pass
+                raise self._refused("authentication failed: the controller's proof does not match our key "
+                                    "(wrong key?)")
+        msg = {"config": config, "transport": "shm" if shm else "socket"}
+        if law is not None:
+            msg["law"] = law
+        if key is not None:
+            msg["proof"] = master_proof(key, server_nonce, nonce).hex()
+        try:
+            data = json_frame(CONFIG, msg)
+        except (TypeError, ValueError) as exc:
             self._abort()
-            raise ControllerError(f"controller {self.name!r}: configuration rejected: {msg} at start")
-        if msg_type != READY:
-            self._abort()
-            raise ControllerError(f"controller {self.name!r}: expected READY, got message type {msg_type} at start")
-        info = json.loads(bytes(body).decode())
-        self.output_names = tuple(info["output_names"])
+            raise ControllerError(f"controller {self.name!r}: config is not JSON-able ({exc}) at start") from None
+        shm_fd = None
+        if shm:
+            from .shm import create_fd
+            shm_fd = create_fd()
+        try:
+            msg_type, info = self._exchange(data, timeout_s, fds=(shm_fd,) if shm else ())
+            if msg_type == ERROR:
+                raise self._refused(f"configuration rejected: {info}")
+            if msg_type != READY or not isinstance(info, dict):
+                raise self._refused(f"expected READY, got message type {msg_type}")
+            names = info.get("output_names")
+            if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names) \
+                    or names[-1] != "compute_us" or info.get("transport", "socket") != msg["transport"]:
+                raise self._refused(f"malformed READY (output_names {names!r}, transport {info.get('transport')!r})")
+            if shm:
+                from .shm import Mailbox
+                self._mbox = Mailbox(shm_fd, "master", self.spin_us)
+        finally:
+            if shm_fd is not None:
+                os.close(shm_fd)
+        self.output_names = tuple(names)
         self.remote_pid = info.get("pid")
         self.info = info.get("info", {})
         self._n_out = len(self.output_names)
         self._reply_size = SEQ.size + 8 * self._n_out
+        if shm:
+            self._shm_ready()
 
     # ------------------------------------------------------------------ properties
     @property
@@ -345,6 +522,7 @@ class ControllerLink:
 
     def _abort(self):
         self._closed = True
+        self._release_shm()
         try:
             self._sock.close()
         except OSError:
@@ -377,7 +555,8 @@ class ControllerLink:
     # ------------------------------------------------------------------ per step
     def step(self, t: float, meas, out: np.ndarray | None = None) -> np.ndarray:
         """Send (t, meas = [y, v, a, p_P, p_N, T_P, T_N]) and return the outputs (float64 array aligned
-        with output_names; written into `out` if given)."""
+        with output_names; written into `out` if given). With transport shm, the instance's
+        `step` is _step_shm instead (same contract)."""
         if self._closed:
             raise ControllerError(f"controller {self.name!r}: link is closed {self._when()}")
         self._t = t
@@ -402,25 +581,111 @@ class ControllerLink:
             out[:] = np.frombuffer(body, dtype="<f8", count=self._n_out, offset=SEQ.size)
             return out
         if msg_type == ERROR:
-            msg = bytes(body[SEQ.size:]).decode("utf-8", "replace")
+            msg = error_text(body)
             raise ControllerError(f"controller {self.name!r} (pid {self.pid}): error frame: {msg} {self._when()}")
         raise self._failure(ProtocolError(f"unexpected reply type {msg_type} of {len(body)} bytes"), "step")
 
+    # -- shm: the same frames, in the mailbox's slots
+    def _shm_ready(self):
+        from . import shm
+
+        mb = self._mbox
+        HEADER.pack_into(mb.mm, shm.REQ_SLOT, MAGIC, PROTOCOL_VERSION, STEP, STEP_PAYLOAD)
+        self._req_at = shm.REQ_SLOT + HEADER.size
+        self._rep_at = shm.REP_SLOT
+        self._rep_type_at = shm.REP_SLOT + 3
+        self._rep_seq_at = shm.REP_SLOT + HEADER.size
+        self._rep_out = np.frombuffer(mb.mm, dtype="<f8", count=self._n_out, offset=shm.REP_SLOT + HEADER.size + SEQ.size)
+        self._posted = mb.mine()
+        self._poll_sock = select.poll()
+        self._poll_sock.register(self._sock.fileno(), select.POLLIN | select.POLLERR | select.POLLHUP)
+        self.transport = "shm"
+        self.step = self._step_shm
+
+    def _check_peer(self):
+        """Between futex slices: raise PeerClosed if the controller is gone."""
+        if self.proc is not None and self.proc.poll() is not None:
+            raise PeerClosed
+        check_open(self._sock, self._poll_sock)
+
+    def _step_shm(self, t: float, meas, out: np.ndarray | None = None) -> np.ndarray:
+        if self._closed:
+            raise ControllerError(f"controller {self.name!r}: link is closed {self._when()}")
+        self._t = t
+        self._seq += 1
+        seq = self._seq
+        mb = self._mbox
+        m = meas
+        try:
+            STEP_BODY.pack_into(mb.mm, self._req_at, seq, t, m[0], m[1], m[2], m[3], m[4], m[5], m[6])
+        except (struct.error, IndexError, TypeError) as exc:
+            raise ControllerError(f"controller {self.name!r}: bad measurement vector ({exc}) {self._when()}") from None
+        old = self._posted
+        self._posted = (old + 1) & 0xFFFFFFFF
+        mb.post(self._posted)
+        try:
+            got = mb.wait(old, time.monotonic() + self.timeout_s, self._check_peer)
+        except Exception as exc:
+            raise self._failure(exc, "step") from None
+        mm = mb.mm
+        if got != self._posted:
+            raise self._failure(ProtocolError(f"mailbox reply word {got}, expected {self._posted}"), "step")
+        msg_type = mm[self._rep_type_at]
+        if msg_type == OUTPUT:
+            if SEQ.unpack_from(mm, self._rep_seq_at)[0] != seq:
+                raise self._failure(ProtocolError(f"reply for step {SEQ.unpack_from(mm, self._rep_seq_at)[0]}, "
+                                                  f"expected {seq}"), "step")
+            if out is None:
+                return self._rep_out.copy()
+            out[:] = self._rep_out
+            return out
+        magic, version, msg_type, length = HEADER.unpack_from(mm, self._rep_at)
+        if msg_type == ERROR and magic == MAGIC and SEQ.size <= length <= 4096 - HEADER.size:
+            msg = error_text(mm[self._rep_at + HEADER.size:self._rep_at + HEADER.size + length])
+            raise ControllerError(f"controller {self.name!r} (pid {self.pid}): error frame: {msg} {self._when()}")
+        raise self._failure(ProtocolError(f"unexpected reply type {msg_type} of {length} bytes"), "step")
+
     def send_raw(self, data: bytes):
-        """Testing aid: send arbitrary bytes, return (type, payload bytes) of the next frame."""
-        send_all(self._sock, data, self.timeout_s)
-        msg_type, body = self._reader.read(self.timeout_s)
-        return msg_type, bytes(body)
+        """Testing aid: send arbitrary bytes (socket) or one frame (shm); return (type, payload bytes)
+        of the next frame."""
+        if self._mbox is None:
+            send_all(self._sock, data, self.timeout_s)
+            msg_type, body = self._reader.read(self.timeout_s)
+            return msg_type, bytes(body)
+        from . import shm
+        mb = self._mbox
+        mb.mm[shm.REQ_SLOT:shm.REQ_SLOT + len(data)] = data
+        old = self._posted
+        self._posted = (old + 1) & 0xFFFFFFFF
+        mb.post(self._posted)
+        mb.wait(old, time.monotonic() + self.timeout_s, self._check_peer)
+        _, _, msg_type, length = HEADER.unpack_from(mb.mm, shm.REP_SLOT)
+        body = bytes(mb.mm[shm.REP_SLOT + HEADER.size:shm.REP_SLOT + HEADER.size + length])
+        HEADER.pack_into(mb.mm, shm.REQ_SLOT, MAGIC, PROTOCOL_VERSION, STEP, STEP_PAYLOAD)
+        return msg_type, body
 
     # ------------------------------------------------------------------ shutdown
+    def _release_shm(self):
+        if self._mbox is not None:
+            self._rep_out = None
+            self._mbox.close()
+            self._mbox = None
+
     def close(self, timeout_s: float = 2.0):
         """Send BYE, close the socket, reap the process (kill it if it does not leave in timeout_s)."""
         if not self._closed:
             self._closed = True
             try:
-                send_all(self._sock, frame(BYE), 0.5)
+                if self._mbox is not None:
+                    from . import shm
+                    HEADER.pack_into(self._mbox.mm, shm.REQ_SLOT, MAGIC, PROTOCOL_VERSION, BYE, 0)
+                    self._posted = (self._posted + 1) & 0xFFFFFFFF
+                    self._mbox.post(self._posted)
+                else:
+                    send_all(self._sock, frame(BYE), 0.5)
             except Exception:
                 pass
+            self._release_shm()
             try:
                 self._sock.close()
             except OSError:

@@ -1,10 +1,12 @@
-"""Controller process: `python -m controller.serve --listen unix:/path | tcp:HOST:PORT`.
+"""Controller process: `python -m controller.serve --listen unix:/path | tcp://HOST:PORT [--key-file F]`.
 
-Hosts one controller configured by the master's HELLO frame (protocol in controller/link.py,
-docs/controller.md). Prints "LISTENING <address>" on stdout once bound (TCP port 0 -> the chosen
-port). Binds to a Unix socket or loopback unless told otherwise (--listen tcp:0.0.0.0:PORT).
-Serves one session and exits (--forever: one session after another). Exits when the master closes
-the connection, when --parent-pid disappears, or after --idle-timeout seconds without a frame.
+Hosts one controller, configured by the master in the handshake (docs/protocol.md). Prints
+"LISTENING <address>" on stdout once bound (TCP port 0 -> the chosen port). Binds a Unix socket
+(default) or loopback; a non-loopback address needs --key-file, and then both sides prove that
+they hold the key. Serves one session and exits (--forever: one session after another); a
+connection refused before READY (wrong key, garbage, a timeout) does not count as the session, and
+the server keeps listening. Exits when the master closes the connection, when --parent-pid
+disappears, or after --idle-timeout seconds without a frame.
 """
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ import argparse
 import json
 import math
 import os
+import select
 import signal
 import socket
 import struct
@@ -19,13 +22,20 @@ import sys
 import tempfile
 import time
 
-from .link import (BYE, HELLO, MAGIC, MSG_NAMES, OUTPUT, PROTOCOL_VERSION, READY, SEQ, STEP,
-                   STEP_PAYLOAD, FrameReader, PeerClosed, ProtocolError, error_frame, frame, parse_address,
-                   send_all)
+from .keys import (KeyFileError, decode_nonce, master_proof, new_nonce, proof_matches, read_key_file,
+                   server_proof, write_new_key_file)
+from .link import (BYE, CHALLENGE, CONFIG, ERROR, HEADER, HELLO, MAGIC, MSG_NAMES, OUTPUT, PROTOCOL_VERSION,
+                   READY, SEQ, STEP, STEP_BODY, STEP_PAYLOAD, FrameReader, PeerClosed, ProtocolError,
+                   VersionMismatch, check_open, error_frame, error_text, format_address, is_loopback, json_frame,
+                   parse_address, send_all)
 
-STEP_BODY = struct.Struct("<Q8d")
 SEND_TIMEOUT_S = 5.0
 POLL_CHUNK_S = 0.5
+MEAS_ARGS = ("t", "y", "v", "a", "p_P", "p_N", "T_P", "T_N")
+
+
+def log(message: str) -> None:
+    print(f"controller.serve: {message}", file=sys.stderr, flush=True)
 
 
 def _set_parent_death_signal():
@@ -38,15 +48,110 @@ def _set_parent_death_signal():
         pass
 
 
-class Session:
-    def __init__(self, conn: socket.socket, spin_us: float, idle_timeout_s: float, parent_pid: int | None):
+class Refused(Exception):
+    """The handshake failed; the message goes to the peer (ERROR frame) and to the log."""
+
+    def __init__(self, message: str, version: int = PROTOCOL_VERSION, tell_peer: bool = True):
+        super().__init__(message)
+        self.version = version
+        self.tell_peer = tell_peer
+
+
+# -- channels: where the per-step frames travel once the session is configured ---------------------
+
+class SocketChannel:
+    """Frames on the connection itself."""
+
+    def __init__(self, conn: socket.socket, reader: FrameReader):
         self.conn = conn
+        self.reader = reader
+        self.out_buf = None       # OUTPUT frames are packed here (out_at = 0), then flush_output()
+        self.out_at = 0
+
+    def size_output(self, size: int):
+        self.out_buf = bytearray(size)
+
+    def recv(self, timeout_s: float):
+        return self.reader.read(timeout_s)
+
+    def send(self, data):
+        send_all(self.conn, data, SEND_TIMEOUT_S)
+
+    def flush_output(self):
+        send_all(self.conn, self.out_buf, SEND_TIMEOUT_S)
+
+    def close(self):
+        pass
+
+
+class ShmChannel:
+    """Frames in the shared-memory mailbox (controller/shm.py); the socket tells us the master left."""
+
+    def __init__(self, conn: socket.socket, mailbox):
+        from . import shm
+
+        self.conn = conn
+        self.mb = mailbox
+        self.out_buf = mailbox.mm
+        self.out_at = shm.REP_SLOT
+        self._req = shm.REQ_SLOT
+        self._max = shm.SLOT_BYTES - HEADER.size
+        self._step_body = mailbox.view[shm.REQ_SLOT + HEADER.size:shm.REQ_SLOT + HEADER.size + STEP_PAYLOAD]
+        self._seen = mailbox.theirs()
+        self._poll = select.poll()
+        self._poll.register(conn.fileno(), select.POLLIN | select.POLLERR | select.POLLHUP)
+
+    def size_output(self, size: int):
+        if size > self._max + HEADER.size:
+            raise Refused(f"{size}-byte OUTPUT frames do not fit the {self._max + HEADER.size}-byte mailbox slot")
+
+    def _check_master(self):
+        check_open(self.conn, self._poll)
+
+    def recv(self, timeout_s: float):
+        self._seen = self.mb.wait(self._seen, time.monotonic() + timeout_s, self._check_master)
+        mm = self.mb.mm
+        magic, version, msg_type, length = HEADER.unpack_from(mm, self._req)
+        if magic != MAGIC or length > self._max:
+            raise ProtocolError(f"malformed frame header (magic={bytes(magic)!r}, version={version}, "
+                                f"length={length}); expected magic b'PC' and length <= {self._max}")
+        if version != PROTOCOL_VERSION:
+            raise VersionMismatch(version, msg_type, None)
+        if msg_type == STEP and length == STEP_PAYLOAD:
+            return STEP, self._step_body
+        return msg_type, bytes(mm[self._req + HEADER.size:self._req + HEADER.size + length])
+
+    def send(self, data):
+        data = bytes(data)[:self._max + HEADER.size]
+        if data[:2] == MAGIC and len(data) >= HEADER.size:       # keep the length consistent if cut
+            data = data[:4] + struct.pack("<I", len(data) - HEADER.size) + data[HEADER.size:]
+        self.mb.mm[self.out_at:self.out_at + len(data)] = data
+        self.mb.post(self._seen)
+
+    def flush_output(self):
+        self.mb.post(self._seen)
+
+    def close(self):
+        self._step_body.release()
+        self.mb.close()
+
+
+# -- one connection ----------------------------------------------------------------------------------
+
+class Session:
+    def __init__(self, conn: socket.socket, peer: str, spin_us: float, idle_timeout_s: float,
+                 parent_pid: int | None, key: bytes | None = None, handshake_timeout_s: float = 10.0):
+        self.conn = conn
+        self.peer = peer
+        self.spin_us = spin_us
         self.reader = FrameReader(conn, spin_us)
         self.idle_timeout_s = idle_timeout_s
         self.parent_pid = parent_pid
+        self.key = key
+        self.handshake_timeout_s = handshake_timeout_s
+        self.chan = None
         self.ctl = None
         self.out_struct = None
-        self.out_buf = None
 
     def parent_gone(self) -> bool:
         return self.parent_pid is not None and os.getppid() != self.parent_pid
@@ -54,38 +159,132 @@ class Session:
     def send(self, data):
         send_all(self.conn, data, SEND_TIMEOUT_S)
 
-    def hello(self, body: bytes):
-        if self.ctl is not None:
-            self.send(error_frame(0, "HELLO: controller already configured"))
-            return
+    # -- handshake: HELLO -> CHALLENGE -> CONFIG -> READY
+    def _read(self, deadline: float, expected: int):
         try:
-            msg = json.loads(body.decode("utf-8"))
-            if not isinstance(msg, dict) or msg.get("protocol") != PROTOCOL_VERSION or "config" not in msg:
-                raise ValueError(f"HELLO must be {{'protocol': {PROTOCOL_VERSION}, 'config': {{...}}}}")
+            msg_type, body = self.reader.read(max(deadline - time.monotonic(), 0.0))
+        except TimeoutError:
+            raise Refused(f"handshake timed out: no {MSG_NAMES[expected]} within {self.handshake_timeout_s} s") from None
+        except PeerClosed:
+            raise Refused(f"connection closed before {MSG_NAMES[expected]}", tell_peer=False) from None
+        except VersionMismatch as exc:
+            said = f" (its message: {exc.message})" if exc.message else ""
+            raise Refused(f"protocol version {exc.version} is not supported: this controller speaks version "
+                          f"{PROTOCOL_VERSION}{said}", version=exc.version) from None
+        except ProtocolError as exc:
+            raise Refused(str(exc)) from None
+        if msg_type == ERROR and expected == CONFIG:
+            raise Refused(f"the master refused: {error_text(body)}", tell_peer=False)
+        if msg_type != expected:
+            raise Refused(f"expected {MSG_NAMES[expected]}, got message type {msg_type} "
+                          f"({MSG_NAMES.get(msg_type, 'unknown')})")
+        try:
+            msg = json.loads(bytes(body).decode("utf-8"))
+        except (UnicodeDecodeError, ValueError):
+            raise Refused(f"{MSG_NAMES[expected]} is not valid JSON") from None
+        if not isinstance(msg, dict):
+            raise Refused(f"{MSG_NAMES[expected]} must be a JSON object")
+        return msg
+
+    def handshake(self) -> str | None:
+        """Configure the session; None when READY was sent, else the reason it was refused (the
+        peer got an ERROR frame)."""
+        deadline = time.monotonic() + self.handshake_timeout_s
+        self.reader.take_fds = self.conn.family == socket.AF_UNIX
+        try:
+            self._handshake(deadline)
+            return None
+        except Refused as exc:
+            if exc.tell_peer:
+                try:
+                    self.send(error_frame(0, str(exc), exc.version))
+                except Exception:
+                    pass                              # the peer is gone: the log line is what remains
+            return str(exc)
+        except (PeerClosed, TimeoutError):
+            return "connection lost during the handshake"
+        finally:
+            self.reader.take_fds = False
+            self.reader.close_fds()
+
+    def _handshake(self, deadline: float):
+        hello = self._read(deadline, HELLO)
+        if hello.get("protocol") != PROTOCOL_VERSION:
+            raise Refused(f"HELLO protocol {hello.get('protocol')!r} is not supported: this controller speaks "
+                          f"version {PROTOCOL_VERSION}")
+        auth = hello.get("auth")
+        master_nonce = decode_nonce(hello.get("nonce"))
+        if auth not in ("none", "hmac-sha256") or master_nonce is None:
+            raise Refused("HELLO needs \"auth\": \"none\" or \"hmac-sha256\" and a 64-digit hex \"nonce\"")
+        if self.key is not None and auth != "hmac-sha256":
+            raise Refused("authentication required: this controller admits only masters that hold its key "
+                          "(key_file in the scenario)")
+        if self.key is None and auth != "none":
+            raise Refused("this controller has no key, but the master asks for authentication (start the "
+                          "server with --key-file, or drop key_file)")
+        nonce = new_nonce()
+        challenge = {"protocol": PROTOCOL_VERSION, "auth": auth, "nonce": nonce.hex(),
+                     "server": "controller.serve"}
+        if self.key is not None:
+            challenge["proof"] = server_proof(self.key, master_nonce, nonce).hex()
+        self.send(json_frame(CHALLENGE, challenge))
+        msg = self._read(deadline, CONFIG)
+        if self.key is not None and not proof_matches(master_proof(self.key, nonce, master_nonce), msg.get("proof")):
+            raise Refused("authentication failed: wrong key")
+        transport = msg.get("transport", "socket")
+        if transport not in ("socket", "shm"):
+            raise Refused(f"transport {transport!r} is not supported (socket or shm)")
+        if "config" not in msg:
+            raise Refused("CONFIG needs a \"config\" object")
+        chan = self._channel(transport)
+        try:
             from .factory import build_controller
             ctl, info = build_controller(msg["config"])
         except Exception as exc:
+            chan.close()
             text = " ".join(str(exc).split())
-            self.send(error_frame(0, f"{type(exc).__name__}: {text}"))
-            return
+            raise Refused(f"{type(exc).__name__}: {text}") from None
         names = tuple(ctl.output_names) + ("compute_us",)
-        self.ctl = ctl
         n = len(names)
         self.out_struct = struct.Struct(f"<2sBBIQ{n}d")
-        self.out_buf = bytearray(self.out_struct.size)
         self.out_len = SEQ.size + 8 * n
-        reply = {"protocol": PROTOCOL_VERSION, "output_names": list(names), "pid": os.getpid(), "info": info}
-        self.send(frame(READY, json.dumps(reply).encode()))
+        try:
+            chan.size_output(self.out_struct.size)
+        except Refused:
+            chan.close()
+            raise
+        self.ctl = ctl
+        self.chan = chan
+        reply = {"protocol": PROTOCOL_VERSION, "output_names": list(names), "pid": os.getpid(), "info": info,
+                 "transport": transport}
+        self.send(json_frame(READY, reply))
 
+    def _channel(self, transport: str):
+        if transport == "socket":
+            return SocketChannel(self.conn, self.reader)
+        from .shm import Mailbox, MailboxError, unsupported_reason
+
+        reason = unsupported_reason()
+        if reason:
+            raise Refused(reason)
+        if self.conn.family != socket.AF_UNIX:
+            raise Refused("transport shm needs a Unix-socket connection (the mailbox's descriptor is passed on it)")
+        if len(self.reader.fds) != 1:
+            raise Refused(f"transport shm: CONFIG must carry exactly one file descriptor, got {len(self.reader.fds)}")
+        try:
+            mailbox = Mailbox(self.reader.fds[0], "server", self.spin_us)
+        except (MailboxError, OSError, ValueError) as exc:
+            raise Refused(f"transport shm: {exc}") from None
+        return ShmChannel(self.conn, mailbox)
+
+    # -- the session
     def run(self):
         """Serve frames until BYE, EOF, parent death or idle timeout. Returns a reason string."""
-        reader = self.reader
+        recv = self.chan.recv
         idle_since = time.monotonic()
-        step_body = STEP_BODY
-        perf = time.perf_counter_ns
         while True:
             try:
-                msg_type, body = reader.read(POLL_CHUNK_S)
+                msg_type, body = recv(POLL_CHUNK_S)
             except TimeoutError:
                 if self.parent_gone():
                     return "parent process gone"
@@ -95,107 +294,136 @@ class Session:
             except PeerClosed:
                 return "master closed the connection"
             except ProtocolError as exc:
-                self.send(error_frame(0, str(exc)))
+                self.chan.send(error_frame(0, str(exc)))
                 continue
             idle_since = time.monotonic()
             if msg_type == STEP:
-                if len(body) != STEP_PAYLOAD:
-                    self.send(error_frame(0, f"STEP payload must be {STEP_PAYLOAD} bytes, got {len(body)}"))
-                    continue
-                seq, t, y, v, a, p_P, p_N, T_P, T_N = step_body.unpack_from(body, 0)
-                if self.ctl is None:
-                    self.send(error_frame(seq, "STEP before HELLO: controller not configured"))
-                    continue
-                check = t + y + v + a + p_P + p_N + T_P + T_N
-                if check - check != 0.0:
-                    bad = [nm for nm, x in zip(("t", "y", "v", "a", "p_P", "p_N", "T_P", "T_N"),
-                                               (t, y, v, a, p_P, p_N, T_P, T_N)) if not math.isfinite(x)]
-                    self.send(error_frame(seq, f"non-finite input {', '.join(bad)}"))
-                    continue
-                t_start = perf()
-                try:
-                    outs = self.ctl.step(t, (y, v, a, p_P, p_N, T_P, T_N))
-                except Exception as exc:
-                    self.send(error_frame(seq, f"controller step failed: {type(exc).__name__}: {exc}"))
-                    continue
-                compute_us = (perf() - t_start) * 1e-3
-                self.out_struct.pack_into(self.out_buf, 0, MAGIC, PROTOCOL_VERSION, OUTPUT, self.out_len,
-                                          seq, *outs, compute_us)
-                self.send(self.out_buf)
-            elif msg_type == HELLO:
-                self.hello(bytes(body))
+                self.step(body)
             elif msg_type == BYE:
                 return "BYE"
+            elif msg_type in (HELLO, CONFIG):
+                self.chan.send(error_frame(0, f"{MSG_NAMES[msg_type]}: controller already configured"))
             else:
                 name = MSG_NAMES.get(msg_type, "unknown")
-                self.send(error_frame(0, f"unexpected message type {msg_type} ({name}) from the master"))
+                self.chan.send(error_frame(0, f"unexpected message type {msg_type} ({name}) from the master"))
+
+    def step(self, body):
+        """One STEP: unpack, check, compute, reply with OUTPUT (or ERROR)."""
+        chan = self.chan
+        if len(body) != STEP_PAYLOAD:
+            chan.send(error_frame(0, f"STEP payload must be {STEP_PAYLOAD} bytes, got {len(body)}"))
+            return
+        seq, t, y, v, a, p_P, p_N, T_P, T_N = STEP_BODY.unpack_from(body, 0)
+        check = t + y + v + a + p_P + p_N + T_P + T_N
+        if check - check != 0.0:
+            bad = [nm for nm, x in zip(MEAS_ARGS, (t, y, v, a, p_P, p_N, T_P, T_N)) if not math.isfinite(x)]
+            chan.send(error_frame(seq, f"non-finite input {', '.join(bad)}"))
+            return
+        meas = (y, v, a, p_P, p_N, T_P, T_N)
+        t_start = time.perf_counter_ns()
+        try:
+            outs = self.ctl.step(t, meas)
+        except Exception as exc:
+            chan.send(error_frame(seq, f"controller step failed: {type(exc).__name__}: {exc}"))
+            return
+        compute_us = (time.perf_counter_ns() - t_start) * 1e-3
+        self.out_struct.pack_into(chan.out_buf, chan.out_at, MAGIC, PROTOCOL_VERSION, OUTPUT, self.out_len,
+                                  seq, *outs, compute_us)
+        chan.flush_output()
+
+    def close(self):
+        if self.chan is not None:
+            self.chan.close()
+            self.chan = None
+        try:
+            self.conn.close()
+        except OSError:
+            pass
 
 
-def _listen(address: str):
-    family, sockaddr = parse_address(address)
+# -- the process ---------------------------------------------------------------------------------------
+
+class UsageError(Exception):
+    pass
+
+
+def _listen(address: str, key: bytes | None):
+    try:
+        family, sockaddr = parse_address(address)
+    except ValueError as exc:
+        raise UsageError(f"--listen: {exc}") from None
+    if family != socket.AF_UNIX and key is None and not is_loopback(sockaddr[0]):
+        raise UsageError(f"refusing to listen on {address} without a key: a non-loopback address needs "
+                         f"--key-file FILE (docs/protocol.md)")
     sock = socket.socket(family, socket.SOCK_STREAM)
-    if family == socket.AF_UNIX:
-        if os.path.exists(sockaddr):
-            os.unlink(sockaddr)
+    try:
+        if family == socket.AF_UNIX:
+            if os.path.exists(sockaddr):
+                os.unlink(sockaddr)
+        else:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         sock.bind(sockaddr)
-        bound = f"unix:{sockaddr}"
-    else:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        sock.bind(sockaddr)
-        host, port = sock.getsockname()[:2]
-        bound = f"tcp:{host}:{port}"
-    sock.listen(1)
-    return sock, bound
+        sock.listen(16)
+    except OSError as exc:
+        sock.close()
+        raise UsageError(f"--listen {address}: cannot bind: {exc.strerror}") from None
+    return sock, format_address(family, sock.getsockname() if family != socket.AF_UNIX else sockaddr)
+
+
+def _peer_name(conn, addr) -> str:
+    if conn.family == socket.AF_UNIX:
+        return "a Unix-socket peer"
+    return format_address(conn.family, addr)
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m controller.serve", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m controller.serve", description=__doc__.splitlines()[0],
+        epilog="examples:\n"
+               "  python -m controller.serve --new-key ~/.config/pneumatic-cosim/lab.key\n"
+               "  python -m controller.serve --listen tcp://0.0.0.0:7700 --key-file ~/.config/pneumatic-cosim/lab.key --forever\n"
+               "then, in the scenario: controllers: [{name: CF, cf: {}, remote: 'tcp://HOST:7700', key_file: lab.key}]",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--listen", default=None,
-                    help="unix:/path (default: a fresh socket in a temp dir) or tcp:HOST:PORT (loopback by default)")
+                    help="unix:/path (default: a fresh socket in a temp dir) or tcp://HOST:PORT (loopback unless "
+                         "--key-file is given)")
+    ap.add_argument("--key-file", default=None,
+                    help="the shared key (a file of mode 0600, docs/protocol.md); masters must prove they hold it")
+    ap.add_argument("--new-key", metavar="FILE", default=None, help="write a fresh key file (mode 0600) and exit")
     ap.add_argument("--parent-pid", type=int, default=None, help="exit when this process is no longer our parent")
-    ap.add_argument("--idle-timeout", type=float, default=600.0, help="exit after this many s without a frame")
-    ap.add_argument("--accept-timeout", type=float, default=30.0, help="exit if no master connects within this (s)")
-    ap.add_argument("--spin-us", type=float, default=200.0, help="busy-poll time before blocking in poll() (µs)")
+    ap.add_argument("--idle-timeout", type=float, default=600.0, help="end a session after this many s without a frame")
+    ap.add_argument("--accept-timeout", type=float, default=30.0,
+                    help="without --forever: exit if no session starts within this (s)")
+    ap.add_argument("--handshake-timeout", type=float, default=10.0,
+                    help="drop a connection that has not completed the handshake within this (s)")
+    ap.add_argument("--spin-us", type=float, default=200.0, help="busy-poll time before blocking (µs)")
     ap.add_argument("--forever", action="store_true", help="serve one session after another")
     ap.add_argument("--remove-dir", default=None,
                     help="remove this directory at exit (the master's temp dir, in case the master died)")
     args = ap.parse_args(argv)
+    if args.new_key:
+        try:
+            write_new_key_file(args.new_key)
+        except KeyFileError as exc:
+            print(f"controller.serve: {exc}", file=sys.stderr)
+            return 2
+        print(f"wrote a new key to {args.new_key} (mode 0600); copy it to the master's machine the same way")
+        return 0
     if args.parent_pid is not None:
         _set_parent_death_signal()
         if os.getppid() != args.parent_pid:
             return 0
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
-    address = args.listen or f"unix:{os.path.join(tempfile.mkdtemp(prefix='ctl-'), 'ctl.sock')}"
-    lsock, bound = _listen(address)
+    try:
+        key = read_key_file(args.key_file) if args.key_file else None
+        address = args.listen or f"unix:{os.path.join(tempfile.mkdtemp(prefix='ctl-'), 'ctl.sock')}"
+        lsock, bound = _listen(address, key)
+    except (KeyFileError, UsageError) as exc:
+        print(f"controller.serve: {exc}", file=sys.stderr)
+        return 2
     print(f"LISTENING {bound}", flush=True)
     try:
-        while True:
-            lsock.settimeout(POLL_CHUNK_S)
-            waited = 0.0
-            while True:
-                try:
-                    conn, _ = lsock.accept()
-                    break
-                except socket.timeout:
-                    waited += POLL_CHUNK_S
-                    if (args.parent_pid is not None and os.getppid() != args.parent_pid) or \
-                            (not args.forever and waited > args.accept_timeout):
-                        return 0
-            if conn.family == socket.AF_INET:
-                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            conn.setblocking(False)
-            session = Session(conn, args.spin_us, args.idle_timeout, args.parent_pid)
-            try:
-                reason = session.run()
-            except PeerClosed:
-                reason = "master closed the connection"
-            except TimeoutError:
-                reason = "send timed out"
-            finally:
-                conn.close()
-            print(f"controller.serve: session ended: {reason}", file=sys.stderr, flush=True)
-            if not args.forever or reason == "parent process gone":
-                return 0
+        return _serve(lsock, args, key)
     finally:
         lsock.close()
         if bound.startswith("unix:"):
@@ -206,6 +434,43 @@ def main(argv=None) -> int:
         if args.remove_dir:
             import shutil
             shutil.rmtree(args.remove_dir, ignore_errors=True)
+
+
+def _serve(lsock, args, key) -> int:
+    lsock.settimeout(POLL_CHUNK_S)
+    waiting_since = time.monotonic()
+    while True:
+        try:
+            conn, addr = lsock.accept()
+        except socket.timeout:
+            if args.parent_pid is not None and os.getppid() != args.parent_pid:
+                return 0
+            if not args.forever and time.monotonic() - waiting_since > args.accept_timeout:
+                return 0
+            continue
+        if conn.family != socket.AF_UNIX:
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        conn.setblocking(False)
+        peer = _peer_name(conn, addr)
+        session = Session(conn, peer, args.spin_us, args.idle_timeout, args.parent_pid, key,
+                          args.handshake_timeout)
+        try:
+            refusal = session.handshake()
+            if refusal is not None:
+                log(f"refused {peer}: {refusal}")
+                continue                           # not a session: wait for the next master
+            try:
+                reason = session.run()
+            except PeerClosed:
+                reason = "master closed the connection"
+            except TimeoutError:
+                reason = "send timed out"
+        finally:
+            session.close()
+        log(f"session with {peer} ended: {reason}")
+        if not args.forever or reason == "parent process gone":
+            return 0
+        waiting_since = time.monotonic()
 
 
 if __name__ == "__main__":

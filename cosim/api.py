@@ -66,7 +66,7 @@ def run_scenario(sc: Scenario, controller: str | None = None, out: str | Path = 
 
 def _spawns_process(sc: Scenario, name: str) -> bool:
     spec = next((c for c in sc.controllers if c.name == name), None)
-    return spec is not None and spec.kind in ("ism", "cf")
+    return spec is not None and spec.kind in ("ism", "cf") and spec.remote is None
 
 
 def _factory(sc: Scenario, name: str):

@@ -104,10 +104,24 @@ def design(sc, spec) -> dict:
 
 
 def start_controller(sc, spec):
+    """The controller's link: a process started here (spec.transport), or, with spec.remote, a
+    connection to a server already running there, authenticated with spec.key_file's key and given
+    the resolved law (controller.law) so that it needs no design code of its own."""
     from controller.link import ControllerError, ControllerLink
 
+    cfg = controller_config(sc, spec)
     try:
-        return ControllerLink.start(controller_config(sc, spec), transport=spec.transport,
-                                    timeout_s=spec.timeout_s)
+        if spec.remote is None:
+            return ControllerLink.start(cfg, transport=spec.transport, timeout_s=spec.timeout_s)
+        from controller.keys import KeyFileError, read_key_file
+        from controller.law import resolved_law
+
+        from .scenario import key_file_path
+
+        try:
+            key = read_key_file(key_file_path(sc, spec)) if spec.key_file else None
+        except KeyFileError as e:
+            raise CosimError(f"controllers.{spec.name}.key_file: {e}") from None
+        return ControllerLink.connect(spec.remote, cfg, timeout_s=spec.timeout_s, key=key, law=resolved_law(cfg))
     except ControllerError as e:
         raise CosimError(str(e)) from None

@@ -275,6 +275,16 @@ class Criterion(_Strict):
         return self
 
 
+def _loopback_literal(host: str) -> bool:
+    """localhost or a loopback IP literal (no name lookup at validation time)."""
+    import ipaddress
+
+    try:
+        return host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 class ControllerSpec(_Strict):
     """One controller to evaluate. Exactly one of ``ism``, ``cf`` or ``fmu``."""
 
@@ -284,14 +294,43 @@ class ControllerSpec(_Strict):
     fmu: ControllerFMUSettings | None = Field(None, description="a controller FMU (docs/vendor-fmus.md)")
     criteria: dict[MetricName, Criterion] = Field(default_factory=dict,  # type: ignore[valid-type]
                                                   description="acceptance bounds on metrics")
-    transport: Literal["unix", "tcp"] = "unix"
+    transport: Literal["unix", "tcp", "shm"] = Field(
+        "unix", description="how the master talks to the controller process it starts: a Unix socket, "
+                            "loopback TCP, or shm (the per-step frames in shared memory; Linux x86-64)")
     timeout_s: float = Field(5.0, gt=0, le=600, description="per-step reply timeout of the controller process")
+    remote: str | None = Field(
+        None, description="connect to a controller server already running at tcp://HOST:PORT (or unix:/path) "
+                          "instead of starting one (docs/protocol.md)")
+    key_file: str | None = Field(
+        None, description="with remote: the shared key (a file of mode 0600, relative to the scenario file); "
+                          "master and server each prove they hold it")
 
     @model_validator(mode="after")
     def _one_kind(self):
         kinds = [k for k in ("ism", "cf", "fmu") if getattr(self, k) is not None]
         if len(kinds) != 1:
             raise ValueError("a controller needs exactly one of 'ism' or 'cf' (built-in) or 'fmu'")
+        return self
+
+    @model_validator(mode="after")
+    def _remote(self):
+        if self.remote is None:
+            if self.key_file is not None:
+                raise ValueError("key_file is only for a remote controller (give 'remote' too)")
+            return self
+        from controller.link import parse_address
+
+        try:
+            family, sockaddr = parse_address(self.remote)
+        except ValueError as e:
+            raise ValueError(f"remote: {e}") from None
+        if self.kind == "fmu":
+            raise ValueError("remote: only the built-in kinds (ism, cf) run as remote controllers")
+        if "transport" in self.model_fields_set:
+            raise ValueError("remote: the address names the transport; leave 'transport' out")
+        if isinstance(sockaddr, tuple) and self.key_file is None and not _loopback_literal(sockaddr[0]):
+            raise ValueError(f"remote: {self.remote} is not a loopback address, so the server admits only "
+                             f"masters holding its key: give key_file")
         return self
 
     @property
@@ -523,7 +562,28 @@ def parse_scenario(data: Any, source: str = "<scenario>", node=None, base_dir: P
         raise ScenarioError(f"{where}: {path}: {msg}{more}") from None
     _check_reference(sc, source, node)
     sc._base_dir = base_dir or Path(".")  # type: ignore[attr-defined]
+    _check_key_files(sc, source, node)
     return sc
+
+
+def key_file_path(sc: Scenario, spec: ControllerSpec) -> Path:
+    p = Path(spec.key_file).expanduser()
+    return p if p.is_absolute() else Path(getattr(sc, "_base_dir", Path("."))) / p
+
+
+def _check_key_files(sc: Scenario, source: str, node) -> None:
+    """A remote controller's key file must exist, be private (0600) and hold a key (controller.keys)."""
+    from controller.keys import KeyFileError, read_key_file
+
+    for i, spec in enumerate(sc.controllers):
+        if spec.key_file is None:
+            continue
+        try:
+            read_key_file(key_file_path(sc, spec))
+        except KeyFileError as e:
+            line = _line_of(node, ("controllers", i, "key_file")) if node is not None else None
+            where = f"{source}:{line}" if line else source
+            raise ScenarioError(f"{where}: controllers[{i}].key_file: {e}") from None
 
 
 def _check_reference(sc: Scenario, source: str, node) -> None:

@@ -394,7 +394,8 @@ def execute_task(task: dict) -> dict:
         sc._source = task["source"]  # type: ignore[attr-defined]
         sc._sha256 = task["key"]  # type: ignore[attr-defined]
         spec = next(c for c in sc.controllers if c.name == task["controller"])
-        if task.get("reuse_controller", True) and spec.kind in ("ism", "cf") and spec.transport == "unix":
+        if task.get("reuse_controller", True) and spec.kind in ("ism", "cf") and spec.transport == "unix" \
+                and spec.remote is None:
             spin = float(task.get("spin_us", 0.0))
             factory = lambda: _controller_server(spin).connect(sc, spec)  # noqa: E731
         else:

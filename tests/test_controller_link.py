@@ -35,12 +35,13 @@ def _alive(pid):
         return False
 
 
-@pytest.mark.parametrize("transport", ["unix", "tcp"])
+@pytest.mark.parametrize("transport", ["unix", "tcp", "shm"])
 @pytest.mark.parametrize("kind", ["ism", "cf"])
 def test_round_trip_matches_in_process_controller(model_dict, transport, kind):
     cfg = config(model_dict, kind)
     local, _ = build_controller(cfg)
     with ControllerLink.start(cfg, transport=transport, timeout_s=5.0) as link:
+        assert link.transport == ("shm" if transport == "shm" else "socket")
         assert link.output_names[:3] == ("u_P", "u_N", "u")
         assert link.output_names[-1] == "compute_us"
         assert link.output_names[:-1] == tuple(local.output_names)
@@ -60,8 +61,9 @@ def test_round_trip_matches_in_process_controller(model_dict, transport, kind):
     assert proc.wait(2.0) == 0                      # clean exit after close()
 
 
-def test_killed_controller_is_detected_within_timeout(model_dict):
-    link = ControllerLink.start(config(model_dict), timeout_s=2.0)
+@pytest.mark.parametrize("transport", ["unix", "shm"])
+def test_killed_controller_is_detected_within_timeout(model_dict, transport):
+    link = ControllerLink.start(config(model_dict), transport=transport, timeout_s=2.0)
     link.step(0.0, MEAS)
     os.kill(link.pid, signal.SIGKILL)
     t0 = time.monotonic()
@@ -75,8 +77,9 @@ def test_killed_controller_is_detected_within_timeout(model_dict):
     link.close()
 
 
-def test_hung_controller_times_out(model_dict):
-    link = ControllerLink.start(config(model_dict), timeout_s=0.5)
+@pytest.mark.parametrize("transport", ["unix", "shm"])
+def test_hung_controller_times_out(model_dict, transport):
+    link = ControllerLink.start(config(model_dict), transport=transport, timeout_s=0.5)
     link.step(0.0, MEAS)
     pid = link.pid
     os.kill(pid, signal.SIGSTOP)
@@ -94,10 +97,13 @@ def test_hung_controller_times_out(model_dict):
     assert not _alive(pid)
 
 
-def test_malformed_and_unknown_frames_get_error_frames(model_dict):
-    with ControllerLink.start(config(model_dict)) as link:
+@pytest.mark.parametrize("transport", ["unix", "shm"])
+def test_malformed_and_unknown_frames_get_error_frames(model_dict, transport):
+    with ControllerLink.start(config(model_dict), transport=transport) as link:
         t, body = link.send_raw(b"garbage!" * 3)
         assert t == ERROR and b"malformed frame header" in body
+        t, body = link.send_raw(frame(STEP, b"\0" * 72, version=1))
+        assert t == ERROR and b"protocol version 1 is not supported" in body
         t, body = link.send_raw(frame(99, b"xyz"))
         assert t == ERROR and b"unexpected message type 99" in body
         t, body = link.send_raw(frame(STEP, b"\0" * 10))
@@ -119,14 +125,16 @@ def test_bad_config_is_rejected_at_start(model_dict):
         ControllerLink.start(config(model_dict, settings={"alfa": 1.0}))
 
 
-def test_server_exits_when_master_dies(model_dict, tmp_path):
+@pytest.mark.parametrize("transport", ["unix", "shm"])
+def test_server_exits_when_master_dies(model_dict, tmp_path, transport):
     script = tmp_path / "master.py"
     script.write_text(textwrap.dedent(f"""
         import json, sys, time
         sys.path.insert(0, {ROOT!r})
         from controller.link import ControllerLink
         cfg = json.load(open({str(tmp_path / 'cfg.json')!r}))
-        link = ControllerLink.start(cfg)
+        link = ControllerLink.start(cfg, transport={transport!r})
+        link.step(0.0, [0, 0, 0, 5e5, 5e5, 293, 293])
         print(link.pid, flush=True)
         time.sleep(60)
     """))
@@ -162,11 +170,11 @@ def test_link_module_is_light():
 
 def test_connect_to_a_server_started_elsewhere(model_dict):
     env = dict(os.environ, PYTHONPATH=ROOT)
-    srv = subprocess.Popen([sys.executable, "-m", "controller.serve", "--listen", "tcp:127.0.0.1:0", "--forever",
+    srv = subprocess.Popen([sys.executable, "-m", "controller.serve", "--listen", "tcp://127.0.0.1:0", "--forever",
                             "--idle-timeout", "10"], stdout=subprocess.PIPE, text=True, env=env, cwd=ROOT)
     try:
         line = srv.stdout.readline().split()
-        assert line[0] == "LISTENING" and line[1].startswith("tcp:127.0.0.1:")
+        assert line[0] == "LISTENING" and line[1].startswith("tcp://127.0.0.1:")
         for _ in range(2):                                   # --forever: one session after another
             with ControllerLink.connect(line[1], config(model_dict, "cf")) as link:
                 assert link.pid == srv.pid
