@@ -445,7 +445,7 @@ class ControllerLink:
             return ERROR, error_text(body)
         try:
             return msg_type, json.loads(bytes(body).decode("utf-8"))
-        except ValueError:
+        except (ValueError, RecursionError):
             raise self._refused(f"malformed {MSG_NAMES.get(msg_type, msg_type)} (not JSON)") from None
 
     def _handshake(self, config, key, law, shm, timeout_s):

@@ -180,7 +180,7 @@ class Session:
                           f"({MSG_NAMES.get(msg_type, 'unknown')})")
         try:
             msg = json.loads(bytes(body).decode("utf-8"))
-        except (UnicodeDecodeError, ValueError):
+        except (ValueError, RecursionError):        # RecursionError: nested too deep for the parser
             raise Refused(f"{MSG_NAMES[expected]} is not valid JSON") from None
         if not isinstance(msg, dict):
             raise Refused(f"{MSG_NAMES[expected]} must be a JSON object")
@@ -315,10 +315,11 @@ class Session:
             return
         seq, t, y, v, a, p_P, p_N, T_P, T_N = STEP_BODY.unpack_from(body, 0)
         check = t + y + v + a + p_P + p_N + T_P + T_N
-        if check - check != 0.0:
+        if check - check != 0.0:                      # a NaN or inf among them (or a sum that overflowed)
             bad = [nm for nm, x in zip(MEAS_ARGS, (t, y, v, a, p_P, p_N, T_P, T_N)) if not math.isfinite(x)]
-            chan.send(error_frame(seq, f"non-finite input {', '.join(bad)}"))
-            return
+            if bad:
+                chan.send(error_frame(seq, f"non-finite input {', '.join(bad)}"))
+                return
         meas = (y, v, a, p_P, p_N, T_P, T_N)
         t_start = time.perf_counter_ns()
         try:

@@ -1,4 +1,5 @@
 """Shared helpers of the link tests: a controller server started by hand, its log, raw frames."""
+import functools
 import json
 import os
 import socket
@@ -13,8 +14,14 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MEAS = [0.0, 0.0, 0.0, 5.3e5, 5.3e5, 293.15, 293.15]
 
 
+@functools.lru_cache(maxsize=1)
+def _model() -> str:
+    return json.dumps(example_model_dict())
+
+
 def cf_config(**kw):
-    return {"controller": "cf", "name": "CF", "h": 1e-3, "reference": "paper", "model": example_model_dict(),
+    """A CF controller's config on the synthetic valve (a fresh dict each call)."""
+    return {"controller": "cf", "name": "CF", "h": 1e-3, "reference": "paper", "model": json.loads(_model()),
             "settings": {}, **kw}
 
 
