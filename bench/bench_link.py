@@ -1,26 +1,39 @@
-"""Round trip of one controller step over the link (master -> controller process -> master).
+"""Round trip of one controller step over each transport of the link (master -> controller -> master).
 
-    .venv/bin/python bench/bench_link.py [--steps 20000] [--controller ism|cf] [--json]
+    .venv/bin/python bench/bench_link.py [--steps 20000] [--rounds 3] [--gap-us 30] [--json]
 
-For each variant (transport x busy-poll) prints the median and p99 of the wall round trip of
-ControllerLink.step, and the server-side controller compute time carried in the reply
-("compute_us"). Between steps the master idles for --gap-us (default 30 µs), standing in for the
-plant's doStep and the recording.
+Prints, side by side, the median and p99 of the wall round trip of ControllerLink.step for the
+Python controller server over each transport (unix socket, loopback TCP, shared memory) with ISM
+and CF, the server-side compute time carried in the reply ("compute_us"), and the link's own share
+(round trip minus compute). Then the TCP loopback round trip of the reference C controller
+(controller/clients/c, built here with gcc) beside the Python server's, both running CF.
+
+Between steps the master stays busy for --gap-us (default 30 µs), standing in for the plant's
+doStep and the recording. The variants run interleaved, --rounds times each, and each figure is
+the median over the rounds of the per-round statistic, so that a burst of load from elsewhere on
+the machine hits all variants alike.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
 
+from controller.law import resolved_law  # noqa: E402
 from controller.link import ControllerLink  # noqa: E402
 from controller.synthetic import example_model_dict  # noqa: E402
+
+MEAS = np.array([0.0, 0.0, 0.0, 5.3e5, 5.3e5, 293.15, 293.15])
 
 
 def spin_wait_ns(ns):
@@ -29,52 +42,97 @@ def spin_wait_ns(ns):
         pass                                        # stands in for doStep: busy, no yield
 
 
-def run(cfg, transport, spin_us, steps, gap_us):
-    with ControllerLink.start(cfg, transport=transport, spin_us=spin_us, server_spin_us=spin_us) as link:
-        meas = np.array([0.0, 0.0, 0.0, 5.3e5, 5.3e5, 293.15, 293.15])
-        out = np.empty(len(link.output_names))
-        i_c = link.output_names.index("compute_us")
-        rt = np.empty(steps)
-        comp = np.empty(steps)
-        h = cfg["h"]
-        for k in range(200):                       # warm-up
-            link.step(k * h, meas, out=out)
-        perf = time.perf_counter_ns
-        for k in range(steps):
-            meas[0] = 1e-4 * np.sin(k * 1e-2)
-            t0 = perf()
-            link.step((200 + k) * h, meas, out=out)
-            rt[k] = perf() - t0
-            comp[k] = out[i_c]
-            if gap_us:
-                spin_wait_ns(int(gap_us * 1000))
+def measure(link, h, steps, gap_us):
+    meas = MEAS.copy()
+    out = np.empty(len(link.output_names))
+    i_c = link.output_names.index("compute_us")
+    rt = np.empty(steps)
+    comp = np.empty(steps)
+    for k in range(200):                            # warm-up
+        link.step(k * h, meas, out=out)
+    perf = time.perf_counter_ns
+    gap = int(gap_us * 1000)
+    for k in range(steps):
+        meas[0] = 1e-4 * np.sin(k * 1e-2)
+        t0 = perf()
+        link.step((200 + k) * h, meas, out=out)
+        rt[k] = perf() - t0
+        comp[k] = out[i_c]
+        if gap:
+            spin_wait_ns(gap)
     rt /= 1e3
-    return {"transport": transport, "spin_us": spin_us,
-            "round_trip_median_us": float(np.median(rt)), "round_trip_p99_us": float(np.percentile(rt, 99)),
-            "compute_median_us": float(np.median(comp)), "compute_p99_us": float(np.percentile(comp, 99))}
+    return {"rt_median_us": float(np.median(rt)), "rt_p99_us": float(np.percentile(rt, 99)),
+            "compute_median_us": float(np.median(comp)), "compute_p99_us": float(np.percentile(comp, 99)),
+            "link_median_us": float(np.median(rt - comp))}
+
+
+def build_c_client(out_dir):
+    if shutil.which("gcc") is None:
+        return None
+    src = os.path.join(ROOT, "controller", "clients", "c")
+    exe = os.path.join(out_dir, "pc_cf_controller")
+    subprocess.run(["gcc", "-std=c99", "-O2", "-ffp-contract=off", "-o", exe] +
+                   [os.path.join(src, f) for f in ("pc_cf_controller.c", "hmac_sha256.c", "json_scan.c")] + ["-lm"],
+                   check=True)
+    return exe
+
+
+class CServer:
+    def __init__(self, exe):
+        self.proc = subprocess.Popen([exe, "--forever"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        self.address = self.proc.stdout.readline().split()[1]
+
+    def stop(self):
+        self.proc.kill()
+        self.proc.wait()
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000)
-    ap.add_argument("--controller", choices=("ism", "cf"), default="ism")
+    ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--gap-us", type=float, default=30.0)
+    ap.add_argument("--spin-us", type=float, default=200.0, help="busy-poll of master and server (µs)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    cfg = {"controller": args.controller, "name": args.controller.upper(), "h": 1e-3, "reference": "paper",
-           "model": example_model_dict(), "settings": {}}
-    variants = [("unix", 200.0), ("unix", 0.0), ("tcp", 200.0), ("tcp", 0.0)]
-    results = [run(cfg, tr, sp, args.steps, args.gap_us) for tr, sp in variants]
+    model = example_model_dict()
+    cfgs = {kind: {"controller": kind, "name": kind.upper(), "h": 1e-3, "reference": "paper", "model": model,
+                   "settings": {}} for kind in ("ism", "cf")}
+    tmp = tempfile.mkdtemp(prefix="bench-link-")
+    exe = build_c_client(tmp)
+    variants = [(kind, tr) for kind in ("ism", "cf") for tr in ("unix", "tcp", "shm")]
+    variants += [("cf", "tcp, C client")] if exe else []
+    rows = {v: [] for v in variants}
+    server = CServer(exe) if exe else None
+    try:
+        for _ in range(args.rounds):
+            for kind, tr in variants:
+                cfg = cfgs[kind]
+                if tr == "tcp, C client":
+                    link = ControllerLink.connect(server.address, cfg, law=resolved_law(cfg), spin_us=args.spin_us)
+                else:
+                    link = ControllerLink.start(cfg, transport=tr, spin_us=args.spin_us, server_spin_us=args.spin_us)
+                with link:
+                    rows[(kind, tr)].append(measure(link, cfg["h"], args.steps, args.gap_us))
+    finally:
+        if server:
+            server.stop()
+        shutil.rmtree(tmp, ignore_errors=True)
+    results = [{"controller": kind, "transport": tr, **{k: float(np.median([r[k] for r in rows[(kind, tr)]]))
+                                                        for k in rows[(kind, tr)][0]}} for kind, tr in variants]
     if args.json:
-        print(json.dumps({"controller": args.controller, "steps": args.steps, "cpus": os.cpu_count(),
-                          "results": results}, indent=2))
+        print(json.dumps({"steps": args.steps, "rounds": args.rounds, "gap_us": args.gap_us,
+                          "spin_us": args.spin_us, "cpus": os.cpu_count(), "results": results}, indent=2))
         return
-    print(f"controller={args.controller} steps={args.steps} gap={args.gap_us} µs cpus={os.cpu_count()}")
-    print(f"{'transport':<10}{'busy-poll µs':>13}{'RT median µs':>14}{'RT p99 µs':>11}"
-          f"{'compute med µs':>16}{'compute p99 µs':>16}")
+    print(f"steps={args.steps} x {args.rounds} rounds, gap={args.gap_us:g} µs, busy-poll {args.spin_us:g} µs, "
+          f"cpus={os.cpu_count()}, load average {os.getloadavg()[0]:.2f}")
+    print(f"{'controller':<11}{'transport':<15}{'RT median µs':>13}{'RT p99 µs':>11}{'compute med µs':>16}"
+          f"{'link med µs':>13}")
     for r in results:
-        print(f"{r['transport']:<10}{r['spin_us']:>13.0f}{r['round_trip_median_us']:>14.1f}"
-              f"{r['round_trip_p99_us']:>11.1f}{r['compute_median_us']:>16.1f}{r['compute_p99_us']:>16.1f}")
+        print(f"{r['controller']:<11}{r['transport']:<15}{r['rt_median_us']:>13.1f}{r['rt_p99_us']:>11.1f}"
+              f"{r['compute_median_us']:>16.1f}{r['link_median_us']:>13.1f}")
+    if not exe:
+        print("(the C client row needs gcc)")
 
 
 if __name__ == "__main__":

@@ -49,6 +49,7 @@ MEAS_NAMES = ("y", "v", "a", "p_P", "p_N", "T_P", "T_N")
 STEP_FRAME = struct.Struct("<2sBBIQ8d")       # header + seq + t + 7 measurements
 STEP_BODY = struct.Struct("<Q8d")
 STEP_PAYLOAD = STEP_BODY.size                 # 72
+REPLY_HEAD = struct.Struct("<3xBIQ")          # type, length and seq of a reply frame
 SEQ = struct.Struct("<Q")
 MAX_PAYLOAD = 1 << 20
 DEFAULT_SPIN_US = 200.0
@@ -593,8 +594,6 @@ class ControllerLink:
         HEADER.pack_into(mb.mm, shm.REQ_SLOT, MAGIC, PROTOCOL_VERSION, STEP, STEP_PAYLOAD)
         self._req_at = shm.REQ_SLOT + HEADER.size
         self._rep_at = shm.REP_SLOT
-        self._rep_type_at = shm.REP_SLOT + 3
-        self._rep_seq_at = shm.REP_SLOT + HEADER.size
         self._rep_out = np.frombuffer(mb.mm, dtype="<f8", count=self._n_out, offset=shm.REP_SLOT + HEADER.size + SEQ.size)
         self._posted = mb.mine()
         self._poll_sock = select.poll()
@@ -612,36 +611,32 @@ class ControllerLink:
         if self._closed:
             raise ControllerError(f"controller {self.name!r}: link is closed {self._when()}")
         self._t = t
-        self._seq += 1
-        seq = self._seq
+        seq = self._seq = self._seq + 1
         mb = self._mbox
-        m = meas
         try:
-            STEP_BODY.pack_into(mb.mm, self._req_at, seq, t, m[0], m[1], m[2], m[3], m[4], m[5], m[6])
-        except (struct.error, IndexError, TypeError) as exc:
+            STEP_BODY.pack_into(mb.mm, self._req_at, seq, t, *(meas.tolist() if type(meas) is np.ndarray else meas))
+        except (struct.error, TypeError) as exc:
             raise ControllerError(f"controller {self.name!r}: bad measurement vector ({exc}) {self._when()}") from None
         old = self._posted
-        self._posted = (old + 1) & 0xFFFFFFFF
-        mb.post(self._posted)
+        posted = self._posted = (old + 1) & 0xFFFFFFFF
+        mb.post(posted)
         try:
-            got = mb.wait(old, time.monotonic() + self.timeout_s, self._check_peer)
+            got = mb.wait(old, self.timeout_s, self._check_peer)
         except Exception as exc:
             raise self._failure(exc, "step") from None
-        mm = mb.mm
-        if got != self._posted:
-            raise self._failure(ProtocolError(f"mailbox reply word {got}, expected {self._posted}"), "step")
-        msg_type = mm[self._rep_type_at]
-        if msg_type == OUTPUT:
-            if SEQ.unpack_from(mm, self._rep_seq_at)[0] != seq:
-                raise self._failure(ProtocolError(f"reply for step {SEQ.unpack_from(mm, self._rep_seq_at)[0]}, "
-                                                  f"expected {seq}"), "step")
+        msg_type, length, rseq = REPLY_HEAD.unpack_from(mb.mm, self._rep_at)
+        if msg_type == OUTPUT and got == posted and rseq == seq and length == self._reply_size:
             if out is None:
                 return self._rep_out.copy()
             out[:] = self._rep_out
             return out
-        magic, version, msg_type, length = HEADER.unpack_from(mm, self._rep_at)
-        if msg_type == ERROR and magic == MAGIC and SEQ.size <= length <= 4096 - HEADER.size:
-            msg = error_text(mm[self._rep_at + HEADER.size:self._rep_at + HEADER.size + length])
+        if got != posted:
+            raise self._failure(ProtocolError(f"mailbox reply word {got}, expected {posted}"), "step")
+        if msg_type == OUTPUT:
+            raise self._failure(ProtocolError(f"reply for step {rseq} of {length} bytes, expected step {seq} "
+                                              f"of {self._reply_size}"), "step")
+        if msg_type == ERROR and SEQ.size <= length <= 4096 - HEADER.size:
+            msg = error_text(mb.mm[self._rep_at + HEADER.size:self._rep_at + HEADER.size + length])
             raise ControllerError(f"controller {self.name!r} (pid {self.pid}): error frame: {msg} {self._when()}")
         raise self._failure(ProtocolError(f"unexpected reply type {msg_type} of {length} bytes"), "step")
 
@@ -658,7 +653,7 @@ class ControllerLink:
         old = self._posted
         self._posted = (old + 1) & 0xFFFFFFFF
         mb.post(self._posted)
-        mb.wait(old, time.monotonic() + self.timeout_s, self._check_peer)
+        mb.wait(old, self.timeout_s, self._check_peer)
         _, _, msg_type, length = HEADER.unpack_from(mb.mm, shm.REP_SLOT)
         body = bytes(mb.mm[shm.REP_SLOT + HEADER.size:shm.REP_SLOT + HEADER.size + length])
         HEADER.pack_into(mb.mm, shm.REQ_SLOT, MAGIC, PROTOCOL_VERSION, STEP, STEP_PAYLOAD)

@@ -25,7 +25,7 @@ import time
 from .keys import (KeyFileError, decode_nonce, master_proof, new_nonce, proof_matches, read_key_file,
                    server_proof, write_new_key_file)
 from .link import (BYE, CHALLENGE, CONFIG, ERROR, HEADER, HELLO, MAGIC, MSG_NAMES, OUTPUT, PROTOCOL_VERSION,
-                   READY, SEQ, STEP, STEP_BODY, STEP_PAYLOAD, FrameReader, PeerClosed, ProtocolError,
+                   READY, STEP, STEP_BODY, STEP_FRAME, STEP_PAYLOAD, FrameReader, PeerClosed, ProtocolError,
                    VersionMismatch, check_open, error_frame, error_text, format_address, is_loopback, json_frame,
                    parse_address, send_all)
 
@@ -60,19 +60,30 @@ class Refused(Exception):
 # -- channels: where the per-step frames travel once the session is configured ---------------------
 
 class SocketChannel:
-    """Frames on the connection itself."""
+    """Frames on the connection itself.
+
+    Both channels have the same contract: recv(timeout_s) -> (type, body), where body is the tuple
+    (seq, t, y, v, a, p_P, p_N, T_P, T_N) for a STEP and the payload bytes otherwise (a STEP of the
+    wrong size raises ProtocolError); send(frame) sends any frame; an OUTPUT frame's header is
+    packed once into out_buf at out_at, its seq and values at out_at + 8 by the session, and
+    flush_output() sends it."""
 
     def __init__(self, conn: socket.socket, reader: FrameReader):
         self.conn = conn
         self.reader = reader
-        self.out_buf = None       # OUTPUT frames are packed here (out_at = 0), then flush_output()
+        self.out_buf = None
         self.out_at = 0
 
     def size_output(self, size: int):
         self.out_buf = bytearray(size)
 
     def recv(self, timeout_s: float):
-        return self.reader.read(timeout_s)
+        msg_type, body = self.reader.read(timeout_s)
+        if msg_type == STEP:
+            if len(body) != STEP_PAYLOAD:
+                raise ProtocolError(f"STEP payload must be {STEP_PAYLOAD} bytes, got {len(body)}")
+            return STEP, STEP_BODY.unpack_from(body, 0)
+        return msg_type, body
 
     def send(self, data):
         send_all(self.conn, data, SEND_TIMEOUT_S)
@@ -96,8 +107,8 @@ class ShmChannel:
         self.out_at = shm.REP_SLOT
         self._req = shm.REQ_SLOT
         self._max = shm.SLOT_BYTES - HEADER.size
-        self._step_body = mailbox.view[shm.REQ_SLOT + HEADER.size:shm.REQ_SLOT + HEADER.size + STEP_PAYLOAD]
         self._seen = mailbox.theirs()
+        self._output_head = None
         self._poll = select.poll()
         self._poll.register(conn.fileno(), select.POLLIN | select.POLLERR | select.POLLHUP)
 
@@ -109,30 +120,38 @@ class ShmChannel:
         check_open(self.conn, self._poll)
 
     def recv(self, timeout_s: float):
-        self._seen = self.mb.wait(self._seen, time.monotonic() + timeout_s, self._check_master)
+        self._seen = self.mb.wait(self._seen, timeout_s, self._check_master)
         mm = self.mb.mm
-        magic, version, msg_type, length = HEADER.unpack_from(mm, self._req)
+        f = STEP_FRAME.unpack_from(mm, self._req)             # header + a STEP's body, in one go
+        magic, version, msg_type, length = f[:4]
+        if msg_type == STEP and length == STEP_PAYLOAD and magic == MAGIC and version == PROTOCOL_VERSION:
+            return STEP, f[4:]
         if magic != MAGIC or length > self._max:
             raise ProtocolError(f"malformed frame header (magic={bytes(magic)!r}, version={version}, "
                                 f"length={length}); expected magic b'PC' and length <= {self._max}")
         if version != PROTOCOL_VERSION:
             raise VersionMismatch(version, msg_type, None)
-        if msg_type == STEP and length == STEP_PAYLOAD:
-            return STEP, self._step_body
+        if msg_type == STEP:
+            raise ProtocolError(f"STEP payload must be {STEP_PAYLOAD} bytes, got {length}")
         return msg_type, bytes(mm[self._req + HEADER.size:self._req + HEADER.size + length])
 
     def send(self, data):
         data = bytes(data)[:self._max + HEADER.size]
         if data[:2] == MAGIC and len(data) >= HEADER.size:       # keep the length consistent if cut
             data = data[:4] + struct.pack("<I", len(data) - HEADER.size) + data[HEADER.size:]
-        self.mb.mm[self.out_at:self.out_at + len(data)] = data
+        mm = self.mb.mm
+        if self._output_head is None:                        # the OUTPUT header, to put back later
+            self._output_head = bytes(mm[self.out_at:self.out_at + HEADER.size])
+        mm[self.out_at:self.out_at + len(data)] = data
         self.mb.post(self._seen)
 
     def flush_output(self):
+        if self._output_head is not None:                    # an ERROR frame took the slot last time
+            self.mb.mm[self.out_at:self.out_at + HEADER.size] = self._output_head
+            self._output_head = None
         self.mb.post(self._seen)
 
     def close(self):
-        self._step_body.release()
         self.mb.close()
 
 
@@ -246,13 +265,14 @@ class Session:
             raise Refused(f"{type(exc).__name__}: {text}") from None
         names = tuple(ctl.output_names) + ("compute_us",)
         n = len(names)
-        self.out_struct = struct.Struct(f"<2sBBIQ{n}d")
-        self.out_len = SEQ.size + 8 * n
+        self.out_struct = struct.Struct(f"<Q{n}d")          # seq, outputs; after the constant header
         try:
-            chan.size_output(self.out_struct.size)
+            chan.size_output(HEADER.size + self.out_struct.size)
         except Refused:
             chan.close()
             raise
+        HEADER.pack_into(chan.out_buf, chan.out_at, MAGIC, PROTOCOL_VERSION, OUTPUT, self.out_struct.size)
+        self.out_at = chan.out_at + HEADER.size
         self.ctl = ctl
         self.chan = chan
         reply = {"protocol": PROTOCOL_VERSION, "output_names": list(names), "pid": os.getpid(), "info": info,
@@ -281,22 +301,26 @@ class Session:
     def run(self):
         """Serve frames until BYE, EOF, parent death or idle timeout. Returns a reason string."""
         recv = self.chan.recv
-        idle_since = time.monotonic()
+        frames = seen = 0                 # idle time counted in POLL_CHUNK_S without a frame
+        idle_s = 0.0
         while True:
             try:
                 msg_type, body = recv(POLL_CHUNK_S)
             except TimeoutError:
                 if self.parent_gone():
                     return "parent process gone"
-                if time.monotonic() - idle_since > self.idle_timeout_s:
+                idle_s = idle_s + POLL_CHUNK_S if frames == seen else 0.0
+                seen = frames
+                if idle_s > self.idle_timeout_s:
                     return f"idle for more than {self.idle_timeout_s} s"
                 continue
             except PeerClosed:
                 return "master closed the connection"
             except ProtocolError as exc:
+                frames += 1
                 self.chan.send(error_frame(0, str(exc)))
                 continue
-            idle_since = time.monotonic()
+            frames += 1
             if msg_type == STEP:
                 self.step(body)
             elif msg_type == BYE:
@@ -307,30 +331,25 @@ class Session:
                 name = MSG_NAMES.get(msg_type, "unknown")
                 self.chan.send(error_frame(0, f"unexpected message type {msg_type} ({name}) from the master"))
 
-    def step(self, body):
-        """One STEP: unpack, check, compute, reply with OUTPUT (or ERROR)."""
-        chan = self.chan
-        if len(body) != STEP_PAYLOAD:
-            chan.send(error_frame(0, f"STEP payload must be {STEP_PAYLOAD} bytes, got {len(body)}"))
-            return
-        seq, t, y, v, a, p_P, p_N, T_P, T_N = STEP_BODY.unpack_from(body, 0)
+    def step(self, fields):
+        """One STEP: check the inputs, compute, reply with OUTPUT (or ERROR)."""
+        seq, t, y, v, a, p_P, p_N, T_P, T_N = fields
         check = t + y + v + a + p_P + p_N + T_P + T_N
         if check - check != 0.0:                      # a NaN or inf among them (or a sum that overflowed)
-            bad = [nm for nm, x in zip(MEAS_ARGS, (t, y, v, a, p_P, p_N, T_P, T_N)) if not math.isfinite(x)]
+            bad = [nm for nm, x in zip(MEAS_ARGS, fields[1:]) if not math.isfinite(x)]
             if bad:
-                chan.send(error_frame(seq, f"non-finite input {', '.join(bad)}"))
+                self.chan.send(error_frame(seq, f"non-finite input {', '.join(bad)}"))
                 return
         meas = (y, v, a, p_P, p_N, T_P, T_N)
         t_start = time.perf_counter_ns()
         try:
             outs = self.ctl.step(t, meas)
         except Exception as exc:
-            chan.send(error_frame(seq, f"controller step failed: {type(exc).__name__}: {exc}"))
+            self.chan.send(error_frame(seq, f"controller step failed: {type(exc).__name__}: {exc}"))
             return
         compute_us = (time.perf_counter_ns() - t_start) * 1e-3
-        self.out_struct.pack_into(chan.out_buf, chan.out_at, MAGIC, PROTOCOL_VERSION, OUTPUT, self.out_len,
-                                  seq, *outs, compute_us)
-        chan.flush_output()
+        self.out_struct.pack_into(self.chan.out_buf, self.out_at, seq, *outs, compute_us)
+        self.chan.flush_output()
 
     def close(self):
         if self.chan is not None:

@@ -151,14 +151,12 @@ class Mailbox:
         if w[self._their_flag]:
             self._futex(_SYS_FUTEX, self._base + 4 * self._mine, _FUTEX_WAKE, 1, None, None, 0)
 
-    def wait(self, old: int, deadline: float, check) -> int:
+    def wait(self, old: int, timeout_s: float, check) -> int:
         """Wait until the peer's word differs from `old`; return it. Spins for spin_us, then sleeps
         in futex slices; after each slice calls check() (which raises if the peer is gone) and
-        raises TimeoutError past `deadline` (time.monotonic())."""
+        raises TimeoutError once timeout_s has passed."""
         w = self.words
         i = self._theirs
-        if w[i] != old:
-            return w[i]
         perf = time.perf_counter_ns
         end = perf() + self.spin_ns
         n = 0
@@ -170,6 +168,7 @@ class Mailbox:
                 _yield()                 # a peer scheduled on this very core gets to run
         else:
             return w[i]
+        deadline = time.monotonic() + timeout_s - self.spin_ns * 1e-9
         addr = self._base + 4 * i
         ts = self._ts
         while True:

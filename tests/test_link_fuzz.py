@@ -9,7 +9,6 @@ import shutil
 import socket
 import struct
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
