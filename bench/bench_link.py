@@ -6,7 +6,8 @@ Prints, side by side, the median and p99 of the wall round trip of ControllerLin
 Python controller server over each transport (unix socket, loopback TCP, shared memory) with ISM
 and CF, the server-side compute time carried in the reply ("compute_us"), and the link's own share
 (round trip minus compute). Then the TCP loopback round trip of the reference C controller
-(controller/clients/c, built here with gcc) beside the Python server's, both running CF.
+(controller/clients/c, built here with gcc) beside the Python server's, both running CF: "tcp, C"
+busy-polls like the Python server (--spin-us), "tcp, C, poll()" blocks in poll() at once.
 
 Between steps the master stays busy for --gap-us (default 30 µs), standing in for the plant's
 doStep and the recording. The variants run interleaved, --rounds times each, and each figure is
@@ -78,8 +79,9 @@ def build_c_client(out_dir):
 
 
 class CServer:
-    def __init__(self, exe):
-        self.proc = subprocess.Popen([exe, "--forever"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    def __init__(self, exe, spin_us):
+        self.proc = subprocess.Popen([exe, "--forever", "--spin-us", str(spin_us)], stdout=subprocess.PIPE,
+                                     stderr=subprocess.DEVNULL, text=True)
         self.address = self.proc.stdout.readline().split()[1]
 
     def stop(self):
@@ -101,21 +103,22 @@ def main(argv=None):
     tmp = tempfile.mkdtemp(prefix="bench-link-")
     exe = build_c_client(tmp)
     variants = [(kind, tr) for kind in ("ism", "cf") for tr in ("unix", "tcp", "shm")]
-    variants += [("cf", "tcp, C client")] if exe else []
+    c_variants = {"tcp, C": args.spin_us, "tcp, C, poll()": 0.0} if exe else {}
+    variants += [("cf", tr) for tr in c_variants]
     rows = {v: [] for v in variants}
-    server = CServer(exe) if exe else None
+    servers = {tr: CServer(exe, spin) for tr, spin in c_variants.items()}
     try:
         for _ in range(args.rounds):
             for kind, tr in variants:
                 cfg = cfgs[kind]
-                if tr == "tcp, C client":
-                    link = ControllerLink.connect(server.address, cfg, law=resolved_law(cfg), spin_us=args.spin_us)
+                if tr in servers:
+                    link = ControllerLink.connect(servers[tr].address, cfg, law=resolved_law(cfg), spin_us=args.spin_us)
                 else:
                     link = ControllerLink.start(cfg, transport=tr, spin_us=args.spin_us, server_spin_us=args.spin_us)
                 with link:
                     rows[(kind, tr)].append(measure(link, cfg["h"], args.steps, args.gap_us))
     finally:
-        if server:
+        for server in servers.values():
             server.stop()
         shutil.rmtree(tmp, ignore_errors=True)
     results = [{"controller": kind, "transport": tr, **{k: float(np.median([r[k] for r in rows[(kind, tr)]]))

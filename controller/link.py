@@ -70,8 +70,8 @@ class ProtocolError(Exception):
 class VersionMismatch(ProtocolError):
     """A well-formed frame of another protocol version; `message` is its text if it was an ERROR."""
 
-    def __init__(self, version: int, msg_type: int, message: str | None):
-        self.version, self.msg_type, self.message = version, msg_type, message
+    def __init__(self, version: int, msg_type: int, message: str | None, payload: bytes = b""):
+        self.version, self.msg_type, self.message, self.payload = version, msg_type, message, payload
         text = f"protocol version {version} is not supported (this side speaks version {PROTOCOL_VERSION})"
         super().__init__(text + (f"; the peer says: {message}" if message else ""))
 
@@ -214,7 +214,7 @@ class FrameReader:
             self.n = len(rest)
             self.buf[:self.n] = rest
         if version != PROTOCOL_VERSION:
-            raise VersionMismatch(version, msg_type, error_text(payload) if msg_type == ERROR else None)
+            raise VersionMismatch(version, msg_type, error_text(payload) if msg_type == ERROR else None, bytes(payload))
         return msg_type, payload
 
     def close_fds(self):
@@ -645,7 +645,10 @@ class ControllerLink:
         of the next frame."""
         if self._mbox is None:
             send_all(self._sock, data, self.timeout_s)
-            msg_type, body = self._reader.read(self.timeout_s)
+            try:
+                msg_type, body = self._reader.read(self.timeout_s)
+            except VersionMismatch as exc:                 # e.g. an ERROR framed in another version
+                return exc.msg_type, exc.payload
             return msg_type, bytes(body)
         from . import shm
         mb = self._mbox

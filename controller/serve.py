@@ -316,9 +316,9 @@ class Session:
                 continue
             except PeerClosed:
                 return "master closed the connection"
-            except ProtocolError as exc:
+            except ProtocolError as exc:              # VersionMismatch: answered in the peer's framing
                 frames += 1
-                self.chan.send(error_frame(0, str(exc)))
+                self.chan.send(error_frame(0, str(exc), getattr(exc, "version", PROTOCOL_VERSION)))
                 continue
             frames += 1
             if msg_type == STEP:

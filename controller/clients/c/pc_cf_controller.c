@@ -5,7 +5,7 @@
  * reference as absolute-time segments in CONFIG's "law" object.
  *
  *   pc_cf_controller [--listen tcp://HOST:PORT] [--key-file FILE] [--forever]
- *                    [--handshake-timeout S] [--idle-timeout S]
+ *                    [--handshake-timeout S] [--idle-timeout S] [--spin-us N]
  *
  * It prints "LISTENING tcp://HOST:PORT" on stdout once bound (port 0: the chosen port), logs one
  * line per refused connection and per session on stderr, and binds loopback unless given a key.
@@ -297,9 +297,12 @@ typedef struct {
 
 enum { FRAME_OK = 0, FRAME_CLOSED, FRAME_TIMEOUT, FRAME_MALFORMED };
 
+static double spin_s = 0.0;           /* --spin-us: busy-poll the socket this long before blocking */
+
 /* read n bytes before `deadline` (monotonic s) */
 static int read_exact(int fd, unsigned char *p, size_t n, double deadline)
 {
+    double spin_end = spin_s > 0 ? now_s() + spin_s : 0.0;
     while (n > 0) {
         struct pollfd pfd;
         double left = deadline - now_s();
@@ -307,6 +310,20 @@ static int read_exact(int fd, unsigned char *p, size_t n, double deadline)
         int r;
         if (left <= 0)
             return FRAME_TIMEOUT;
+        if (spin_end > 0) {
+            k = recv(fd, p, n, MSG_DONTWAIT);
+            if (k > 0) {
+                p += k;
+                n -= (size_t)k;
+                spin_end = now_s() + spin_s;
+                continue;
+            }
+            if (k == 0 || (errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR))
+                return FRAME_CLOSED;
+            if (now_s() < spin_end)
+                continue;
+            spin_end = 0.0;
+        }
         pfd.fd = fd;
         pfd.events = POLLIN;
         r = poll(&pfd, 1, (int)(left * 1000.0) + 1);
@@ -735,13 +752,14 @@ static int listen_on(const char *address, int have_key, char *bound, size_t cap)
 static void usage(FILE *f)
 {
     fputs("usage: pc_cf_controller [--listen tcp://HOST:PORT] [--key-file FILE] [--forever]\n"
-          "                        [--handshake-timeout S] [--idle-timeout S]\n"
+          "                        [--handshake-timeout S] [--idle-timeout S] [--spin-us N]\n"
           "A CF controller for the pneumatic-cosim link (protocol version 2, docs/protocol.md).\n"
           "  --listen             address to bind (default tcp://127.0.0.1:0; non-loopback needs --key-file)\n"
           "  --key-file           the shared key, a file of mode 0600 (masters must prove they hold it)\n"
           "  --forever            serve one session after another (default: one session, then exit)\n"
           "  --handshake-timeout  drop a connection that does not complete the handshake in S s (10)\n"
-          "  --idle-timeout       end a session after S s without a frame (600)\n", f);
+          "  --idle-timeout       end a session after S s without a frame (600)\n"
+          "  --spin-us            busy-poll the socket N us before blocking in poll() (0: block at once)\n", f);
 }
 
 int main(int argc, char **argv)
@@ -769,6 +787,13 @@ int main(int argc, char **argv)
             i++;
         } else if (val && strcmp(arg, "--key-file") == 0) {
             key_path = val;
+            i++;
+        } else if (val && strcmp(arg, "--spin-us") == 0) {
+            spin_s = strtod(val, NULL) * 1e-6;
+            if (!(spin_s >= 0)) {
+                logf_("--spin-us: expected a number of microseconds >= 0, got %s", val);
+                return 2;
+            }
             i++;
         } else if (val && (strcmp(arg, "--handshake-timeout") == 0 || strcmp(arg, "--idle-timeout") == 0)) {
             double s = strtod(val, NULL);
