@@ -665,6 +665,7 @@ class ControllerLink:
     # ------------------------------------------------------------------ shutdown
     def _release_shm(self):
         if self._mbox is not None:
+            self.__dict__.pop("step", None)              # the bound _step_shm: no cycle left behind
             self._rep_out = None
             self._mbox.close()
             self._mbox = None

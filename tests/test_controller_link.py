@@ -183,3 +183,24 @@ def test_connect_to_a_server_started_elsewhere(model_dict):
     finally:
         srv.kill()
         srv.wait()
+
+
+def test_shm_is_refused_where_it_cannot_work(model_dict, monkeypatch):
+    import platform
+
+    monkeypatch.setattr(platform, "machine", lambda: "aarch64")
+    with pytest.raises(ControllerError, match=r"^controller 'ISM': transport shm needs an x86-64 processor "
+                                              r"\(this is aarch64\); use transport unix at start$"):
+        ControllerLink.start(config(model_dict), transport="shm")
+
+
+def test_shm_link_after_close_and_error(model_dict):
+    """After an error frame the mailbox carries OUTPUT frames again; after close, steps are refused."""
+    with ControllerLink.start(config(model_dict, "cf"), transport="shm") as link:
+        for k in range(3):
+            with pytest.raises(ControllerError, match="non-finite input v"):
+                link.step(k * 1e-3, [0, np.nan, 0, 5e5, 5e5, 293, 293])
+            assert np.isfinite(link.step(k * 1e-3, MEAS)).all()
+    assert "step" not in vars(link)
+    with pytest.raises(ControllerError, match="link is closed"):
+        link.step(0.1, MEAS)
