@@ -157,13 +157,14 @@ class Mailbox:
         raises TimeoutError once timeout_s has passed."""
         w = self.words
         i = self._theirs
-        perf = time.perf_counter_ns
-        end = perf() + self.spin_ns
-        n = 0
+        n = end = 0
         while w[i] == old:
             n += 1
-            if not n & 15:
-                if perf() > end:
+            if not n & 15:               # every 16 loads: the clock, and the core to whoever needs it
+                now = time.perf_counter_ns()
+                if not end:
+                    end = now + self.spin_ns
+                elif now > end:
                     break
                 _yield()                 # a peer scheduled on this very core gets to run
         else:
