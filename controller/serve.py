@@ -259,6 +259,8 @@ class Session:
         try:
             from .factory import build_controller
             ctl, info = build_controller(msg["config"])
+            from .estimators import with_estimator
+            ctl = with_estimator(ctl, msg["config"])  # v, a estimated from y (sensors.measured)
         except Exception as exc:
             chan.close()
             text = " ".join(str(exc).split())

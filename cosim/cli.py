@@ -13,6 +13,8 @@ import math
 import sys
 from pathlib import Path
 
+from plant_fmu.build import BuildError
+
 from .errors import CosimError, SimulationFault
 
 EPILOG = """\
@@ -57,6 +59,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--controller", metavar="NAME", help="run only this controller")
     r.add_argument("--out", default="results", metavar="DIR", help="results folder (default: results)")
     r.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
+    r.add_argument("--realtime", action="store_true",
+                   help="pace the run to the wall clock (realtime.enabled); lateness in manifest.json")
+    r.add_argument("--rtf", type=float, metavar="F", help="real-time factor with --realtime (default 1.0)")
 
     c = sub.add_parser("compare", help="run scenarios and write the ISM-vs-CF comparison report",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -81,9 +86,14 @@ def _parser() -> argparse.ArgumentParser:
     d = sub.add_parser("design", help="print the computed controller designs of a scenario",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
                        epilog="examples:\n  cosim design scenarios/nominal.yaml\n"
-                              "  cosim design scenarios/nominal.yaml --json --set controllers.CF.cf.overshoot_percent=10")
+                              "  cosim design scenarios/nominal.yaml --json --set controllers.CF.cf.overshoot_percent=10\n"
+                              "  cosim design scenarios/nominal.yaml --feasibility --set plant.parameters.M=1.8")
     scen(d)
     d.add_argument("--json", action="store_true", help="machine-readable output")
+    d.add_argument("--feasibility", action="store_true",
+                   help="instead of the designs: the input and mass flows the reference needs (the design "
+                        "model inverted along it) beside the plant valve's capacity at the pressures met, "
+                        "and whether +-u_max can follow it at all (docs/reproduction.md#valve-capacity)")
 
     i = sub.add_parser("inspect", help="show an FMU's version, kinds, variables, units and capabilities",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -149,14 +159,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return _COMMANDS[args.command](args)
     except SimulationFault as e:
-        print(f"cosim: error: {e}", file=sys.stderr)
         res = getattr(e, "result", None)
-        if res is not None:
-            print(f"cosim: partial results kept in {res.directory} (marked incomplete)", file=sys.stderr)
+        kept = f"; partial results kept in {res.directory} (marked incomplete)" if res is not None else ""
+        print(f"cosim: error: {e}{kept}", file=sys.stderr)  # one line
         return 3
     except CosimError as e:
         print(f"cosim: error: {e}", file=sys.stderr)
         return e.exit_code
+    except BuildError as e:
+        print(f"cosim: error: cannot build the plant FMU: {e}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("cosim: interrupted; results so far are kept and marked incomplete", file=sys.stderr)
         return 130
@@ -171,6 +183,10 @@ def _load(args):
 def cmd_run(args) -> int:
     from .api import run_scenario
 
+    if args.realtime:
+        args.overrides = list(args.overrides) + ["realtime.enabled=true"]
+    if args.rtf is not None:
+        args.overrides = list(args.overrides) + [f"realtime.rtf={args.rtf!r}"]
     sc = _load(args)
     results = run_scenario(sc, controller=args.controller, out=args.out, progress=not args.quiet)
     if not args.quiet:
@@ -185,6 +201,8 @@ def summary_table(results) -> str:
             ("max_abs_u_V", "max|u| [V]", 1, "{:.2f}"), ("u_total_variation_V", "TV(u) [V/s]", 1, "{:.0f}"),
             ("pressure_min_Pa", "p min [bar]", 1e-5, "{:.2f}"), ("pressure_max_Pa", "p max [bar]", 1e-5, "{:.2f}"),
             ("realtime_factor", "x realtime", 1, "{:.1f}")]
+    if any("lateness_p99_us" in r.metrics for r in results):
+        keys.append(("lateness_p99_us", "late p99 [us]", 1, "{:.0f}"))
     head = ["run"] + [k[1] for k in keys]
     rows = []
     for r in results:
@@ -213,6 +231,17 @@ def cmd_design(args) -> int:
     from .api import design_scenario
 
     sc = _load(args)
+    if args.feasibility:
+        from .feasibility import feasibility, format_feasibility
+
+        r = feasibility(sc)
+        if args.json:
+            from .recording import sanitize
+
+            print(json.dumps(sanitize({k: v for k, v in r.items() if k != "series"}), indent=2))
+        else:
+            print(format_feasibility(sc.name, r))
+        return 0
     designs = design_scenario(sc)
     if args.json:
         from .recording import sanitize
@@ -242,9 +271,9 @@ def cmd_check(args) -> int:
 
 
 def cmd_build_plant(args) -> int:
-    from plant_fmu.build import DEFAULT_FMU_PATH, build_fmu
+    from plant_fmu.build import build_fmu
 
-    out = Path(args.out) if args.out else DEFAULT_FMU_PATH
+    out = Path(args.out) if args.out else None
     path = build_fmu(out)
     print(f"built {path}")
     return 0
@@ -290,20 +319,8 @@ _COMMANDS = {"run": cmd_run, "validate": cmd_validate, "design": cmd_design, "in
              "sweep": cmd_sweep, "check": cmd_check}
 
 def entry() -> None:
-    """The console script: main(), then an immediate process exit once output is flushed.
-
-    Everything a command writes is closed and flushed before main() returns. Exiting with
-    os._exit skips the C libraries' exit-time destructors, where a heap corrupted by pythonfmu
-    0.7.0's wrapper (once a numba-compiled plant has run inside it) can abort an otherwise
-    successful run with "corrupted double-linked list" (docs/plant.md, known problems)."""
-    import os
-
-    rc = main()
-    try:
-        sys.stdout.flush()
-        sys.stderr.flush()
-    finally:
-        os._exit(rc)
+    """The console script."""
+    sys.exit(main())
 
 
 if __name__ == "__main__":
