@@ -4,7 +4,7 @@ from __future__ import annotations
 from .model import ControlModel, ModelError
 from .trajectory import trajectory_from_spec, TrajectoryError
 
-CONFIG_KEYS = {"controller", "name", "h", "reference", "model", "settings", "y0"}
+CONFIG_KEYS = {"controller", "name", "h", "reference", "model", "settings", "y0", "estimator"}
 
 
 class ConfigError(ValueError):

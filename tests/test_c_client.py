@@ -102,8 +102,11 @@ def test_c_client_refuses_what_it_cannot_run(exe, tmp_path):
             ControllerLink.connect(srv.address, ism, law=resolved_law(ism))
         with pytest.raises(ControllerError, match=r"transport shm needs a Unix-socket address"):
             ControllerLink.connect(srv.address, cf_config(), law=resolved_law(cf_config()), shm=True)
+        estimated = cf_config(estimator={"kind": "finite_difference", "cutoff_Hz": 100.0})
+        with pytest.raises(ControllerError, match=r"this controller does not estimate v and a"):
+            ControllerLink.connect(srv.address, estimated, law=resolved_law(estimated))
         assert srv.alive()
-        assert srv.log().count("refused tcp://127.0.0.1:") == 2
+        assert srv.log().count("refused tcp://127.0.0.1:") == 3
     finally:
         srv.stop()
 

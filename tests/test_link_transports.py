@@ -61,6 +61,16 @@ def test_remote_server_with_key_gives_identical_series(unix_run, tmp_path):
     assert log.count("ended: BYE") == 2 and "refused" not in log
 
 
+def test_estimator_config_reaches_the_controller_process(tmp_path):
+    """sensors.measured without v and a: the controller process estimates them (over shm, too)."""
+    runs = run(tmp_path, "time.stop=0.1", "sensors.measured=[y, p_P, p_N]", "controllers.CF.transport=shm",
+               controller="CF")
+    cf = runs["CF"]
+    assert len(cf["time"]) == 101 and np.isfinite(cf["u_P"]).all()
+    # CF's e_v is the v it used: the process's estimate, not the v the master sent
+    assert np.isfinite(cf["e_v"]).all() and not np.array_equal(cf["e_v"], cf["meas_v"])
+
+
 # -- the scenario's fields ------------------------------------------------------------------------
 
 def _scenario(tmp_path, controller: str) -> Path:

@@ -584,8 +584,13 @@ static int handshake(conn_t *c, const options *o, cf_law *law, char *why, size_t
         goto refuse;
     strcpy(name, "CF");
     {
-        const char *cfg = json_member(payload(c), payload_end(c), "config");
+        const char *cfg = json_member(payload(c), payload_end(c), "config"), *est;
         char raw[48];
+        if (cfg && (est = json_member(cfg, payload_end(c), "estimator")) && strncmp(est, "null", 4) != 0) {
+            snprintf(why, cap, "this controller does not estimate v and a (config.estimator): measure them "
+                     "(sensors.measured) or use the Python server");
+            goto refuse;
+        }
         if (cfg && member_string(c, cfg, "name", raw, sizeof raw) == 0) {
             for (i = 0; raw[i]; i++)   /* keep it a plain JSON string */
                 name[i] = (raw[i] >= '0' && raw[i] <= '9') || (raw[i] >= 'A' && raw[i] <= 'Z')
