@@ -12,7 +12,9 @@ busy-polls like the Python server (--spin-us), "tcp, C, poll()" blocks in poll()
 Between steps the master stays busy for --gap-us (default 30 µs), standing in for the plant's
 doStep and the recording. The variants run interleaved, --rounds times each, and each figure is
 the median over the rounds of the per-round statistic, so that a burst of load from elsewhere on
-the machine hits all variants alike.
+the machine hits all variants alike. --pin puts the master on CPU 0 and the controller on CPU 1,
+so that the scheduler cannot place the two on one core (which is what costs most on a loaded
+machine); on an idle one it places them so anyway.
 """
 from __future__ import annotations
 
@@ -95,8 +97,12 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--gap-us", type=float, default=30.0)
     ap.add_argument("--spin-us", type=float, default=200.0, help="busy-poll of master and server (µs)")
+    ap.add_argument("--pin", action="store_true",
+                    help="pin the master to CPU 0 and the controller to CPU 1 (as an idle machine would place them)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    if args.pin:
+        os.sched_setaffinity(0, {0})
     model = example_model_dict()
     cfgs = {kind: {"controller": kind, "name": kind.upper(), "h": 1e-3, "reference": "paper", "model": model,
                    "settings": {}} for kind in ("ism", "cf")}
@@ -116,6 +122,8 @@ def main(argv=None):
                 else:
                     link = ControllerLink.start(cfg, transport=tr, spin_us=args.spin_us, server_spin_us=args.spin_us)
                 with link:
+                    if args.pin:
+                        os.sched_setaffinity(link.pid, {1})
                     rows[(kind, tr)].append(measure(link, cfg["h"], args.steps, args.gap_us))
     finally:
         for server in servers.values():
@@ -128,7 +136,8 @@ def main(argv=None):
                           "spin_us": args.spin_us, "cpus": os.cpu_count(), "results": results}, indent=2))
         return
     print(f"steps={args.steps} x {args.rounds} rounds, gap={args.gap_us:g} µs, busy-poll {args.spin_us:g} µs, "
-          f"cpus={os.cpu_count()}, load average {os.getloadavg()[0]:.2f}")
+          f"cpus={os.cpu_count()}{', pinned to CPUs 0 and 1' if args.pin else ''}, "
+          f"load average {os.getloadavg()[0]:.2f}")
     print(f"{'controller':<11}{'transport':<15}{'RT median µs':>13}{'RT p99 µs':>11}{'compute med µs':>16}"
           f"{'link med µs':>13}")
     for r in results:

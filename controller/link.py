@@ -50,6 +50,8 @@ STEP_FRAME = struct.Struct("<2sBBIQ8d")       # header + seq + t + 7 measurement
 STEP_BODY = struct.Struct("<Q8d")
 STEP_PAYLOAD = STEP_BODY.size                 # 72
 REPLY_HEAD = struct.Struct("<3xBIQ")          # type, length and seq of a reply frame
+SEQ_T = struct.Struct("<Qd")                  # a STEP's seq and t (the measurements follow)
+_F8 = np.dtype("<f8")
 SEQ = struct.Struct("<Q")
 MAX_PAYLOAD = 1 << 20
 DEFAULT_SPIN_US = 200.0
@@ -300,7 +302,8 @@ class ControllerLink:
         self._tmpdir = tmpdir
         self.address = address
         self._reader = FrameReader(sock, spin_us)
-        self._req = bytearray(STEP_FRAME.size)
+        self._req = bytearray(STEP_FRAME.size)                # a STEP frame: the header once, the body per step
+        HEADER.pack_into(self._req, 0, MAGIC, PROTOCOL_VERSION, STEP, STEP_PAYLOAD)
         self._seq = 0
         self._closed = False
         self._t = None
@@ -563,11 +566,10 @@ class ControllerLink:
         self._t = t
         self._seq += 1
         seq = self._seq
-        m = meas
         try:
-            STEP_FRAME.pack_into(self._req, 0, MAGIC, PROTOCOL_VERSION, STEP, STEP_PAYLOAD, seq, t,
-                                 m[0], m[1], m[2], m[3], m[4], m[5], m[6])
-        except (struct.error, IndexError, TypeError) as exc:
+            STEP_BODY.pack_into(self._req, HEADER.size, seq, t,
+                                *(meas.tolist() if type(meas) is np.ndarray else meas))
+        except (struct.error, TypeError) as exc:
             raise ControllerError(f"controller {self.name!r}: bad measurement vector ({exc}) {self._when()}") from None
         try:
             send_all(self._sock, self._req, self.timeout_s)
@@ -613,8 +615,16 @@ class ControllerLink:
         self._t = t
         seq = self._seq = self._seq + 1
         mb = self._mbox
+        at = self._req_at
         try:
-            STEP_BODY.pack_into(mb.mm, self._req_at, seq, t, *(meas.tolist() if type(meas) is np.ndarray else meas))
+            if type(meas) is np.ndarray and meas.dtype is _F8 and meas.size == N_MEAS:
+                SEQ_T.pack_into(mb.mm, at, seq, t)
+                try:
+                    mb.mm[at + 16:at + STEP_PAYLOAD] = meas          # the master's array: its 56 bytes as they are
+                except ValueError:                                   # not contiguous
+                    STEP_BODY.pack_into(mb.mm, at, seq, t, *meas.tolist())
+            else:
+                STEP_BODY.pack_into(mb.mm, at, seq, t, *meas)
         except (struct.error, TypeError) as exc:
             raise ControllerError(f"controller {self.name!r}: bad measurement vector ({exc}) {self._when()}") from None
         old = self._posted

@@ -25,7 +25,7 @@ import time
 from .keys import (KeyFileError, decode_nonce, master_proof, new_nonce, proof_matches, read_key_file,
                    server_proof, write_new_key_file)
 from .link import (BYE, CHALLENGE, CONFIG, ERROR, HEADER, HELLO, MAGIC, MSG_NAMES, OUTPUT, PROTOCOL_VERSION,
-                   READY, STEP, STEP_BODY, STEP_FRAME, STEP_PAYLOAD, FrameReader, PeerClosed, ProtocolError,
+                   READY, STEP, STEP_BODY, STEP_PAYLOAD, FrameReader, PeerClosed, ProtocolError,
                    VersionMismatch, check_open, error_frame, error_text, format_address, is_loopback, json_frame,
                    parse_address, send_all)
 
@@ -106,6 +106,9 @@ class ShmChannel:
         self.out_buf = mailbox.mm
         self.out_at = shm.REP_SLOT
         self._req = shm.REQ_SLOT
+        self._words = mailbox.view.cast("Q")
+        self._req_q = shm.REQ_SLOT // 8
+        self._step_head = int.from_bytes(HEADER.pack(MAGIC, PROTOCOL_VERSION, STEP, STEP_PAYLOAD), "little")
         self._max = shm.SLOT_BYTES - HEADER.size
         self._seen = mailbox.theirs()
         self._output_head = None
@@ -122,10 +125,9 @@ class ShmChannel:
     def recv(self, timeout_s: float):
         self._seen = self.mb.wait(self._seen, timeout_s, self._check_master)
         mm = self.mb.mm
-        f = STEP_FRAME.unpack_from(mm, self._req)             # header + a STEP's body, in one go
-        magic, version, msg_type, length = f[:4]
-        if msg_type == STEP and length == STEP_PAYLOAD and magic == MAGIC and version == PROTOCOL_VERSION:
-            return STEP, f[4:]
+        if self._words[self._req_q] == self._step_head:          # the whole header of a STEP, as one u64
+            return STEP, STEP_BODY.unpack_from(mm, self._req + HEADER.size)
+        magic, version, msg_type, length = HEADER.unpack_from(mm, self._req)
         if magic != MAGIC or length > self._max:
             raise ProtocolError(f"malformed frame header (magic={bytes(magic)!r}, version={version}, "
                                 f"length={length}); expected magic b'PC' and length <= {self._max}")
@@ -152,6 +154,7 @@ class ShmChannel:
         self.mb.post(self._seen)
 
     def close(self):
+        self._words.release()
         self.mb.close()
 
 

@@ -204,3 +204,18 @@ def test_shm_link_after_close_and_error(model_dict):
     assert "step" not in vars(link)
     with pytest.raises(ControllerError, match="link is closed"):
         link.step(0.1, MEAS)
+
+
+@pytest.mark.parametrize("transport", ["unix", "shm"])
+def test_measurement_vectors(model_dict, transport):
+    """Any 7 numbers are a measurement (lists, float32, strided views); anything else is refused."""
+    with ControllerLink.start(config(model_dict, "cf"), transport=transport) as link:
+        ref = link.step(0.0, MEAS)
+        for k, meas in enumerate([list(MEAS), MEAS.astype(np.float32).astype(np.float64), np.repeat(MEAS, 2)[::2],
+                                  tuple(MEAS)]):
+            out = link.step(0.0, meas)
+            np.testing.assert_array_equal(out[:-1], ref[:-1])
+        for bad in (MEAS[:6], np.append(MEAS, 1.0), ["y"] * 7):
+            with pytest.raises(ControllerError, match="bad measurement vector"):
+                link.step(0.001, bad)
+        assert np.isfinite(link.step(0.001, MEAS)).all()
