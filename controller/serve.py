@@ -350,10 +350,16 @@ class Session:
         try:
             outs = self.ctl.step(t, meas)
         except Exception as exc:
-            self.chan.send(error_frame(seq, f"controller step failed: {type(exc).__name__}: {exc}"))
+            text = " ".join(str(exc).split())
+            self.chan.send(error_frame(seq, f"controller step failed: {type(exc).__name__}: {text}"))
             return
         compute_us = (time.perf_counter_ns() - t_start) * 1e-3
-        self.out_struct.pack_into(self.chan.out_buf, self.out_at, seq, *outs, compute_us)
+        try:
+            self.out_struct.pack_into(self.chan.out_buf, self.out_at, seq, *outs, compute_us)
+        except (struct.error, TypeError) as exc:
+            self.chan.send(error_frame(seq, f"controller step returned {len(outs)} values, expected "
+                                            f"{self.out_struct.size // 8 - 2} numbers ({exc})"))
+            return
         self.chan.flush_output()
 
     def close(self):

@@ -219,3 +219,42 @@ def test_measurement_vectors(model_dict, transport):
             with pytest.raises(ControllerError, match="bad measurement vector"):
                 link.step(0.001, bad)
         assert np.isfinite(link.step(0.001, MEAS)).all()
+
+
+@pytest.mark.parametrize("transport", ["socket", "shm"])
+def test_a_failing_or_malformed_controller_step_is_an_error_frame(model_dict, transport, monkeypatch):
+    """In the server: an exception in the controller, or the wrong number of outputs, answers that
+    STEP with one ERROR line and the session goes on."""
+    import socket
+    import threading
+
+    from controller import serve
+
+    class Flaky:
+        output_names = ("u_P", "u_N", "u")
+
+        def step(self, t, meas):
+            if t == 1.0:
+                raise RuntimeError("boom\nsecond line")
+            return (1.0, -1.0) if t == 2.0 else (1.0, -1.0, 1.0)
+
+    monkeypatch.setattr("controller.factory.build_controller", lambda cfg: (Flaky(), {}))
+    a, b = socket.socketpair()
+    sess = serve.Session(b, "test", 0.0, 5.0, None)
+    th = threading.Thread(target=lambda: sess.handshake() is None and sess.run())
+    th.start()
+    link = ControllerLink(a, "FLAKY", 2.0, 0.0)
+    try:
+        link._handshake(config(model_dict), None, None, transport == "shm", 5.0)
+        assert link.step(0.0, MEAS)[:3].tolist() == [1.0, -1.0, 1.0]
+        with pytest.raises(ControllerError, match=r"error frame: controller step failed: RuntimeError: boom second "
+                                                  r"line at t=1 s$"):
+            link.step(1.0, MEAS)
+        with pytest.raises(ControllerError, match=r"error frame: controller step returned 2 values, expected 3"):
+            link.step(2.0, MEAS)
+        assert link.step(3.0, MEAS)[:3].tolist() == [1.0, -1.0, 1.0]
+    finally:
+        link.close()
+        th.join(5)
+        sess.close()
+    assert not th.is_alive()
