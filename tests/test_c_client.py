@@ -145,3 +145,8 @@ def test_c_client_startup_errors(exe, tmp_path):
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "permissions 0644 are too open" in r.stderr
     r = subprocess.run([str(exe), "--bogus"], capture_output=True, text=True, timeout=10)
     assert r.returncode == 2 and "unknown or incomplete option --bogus" in r.stderr
+    for opt, val in (("--spin-us", "-1"), ("--idle-timeout", "0"), ("--handshake-timeout", "x")):
+        r = subprocess.run([str(exe), opt, val], capture_output=True, text=True, timeout=10)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and r.stderr.startswith(f"pc_cf_controller: {opt}: ")
+    r = subprocess.run([str(exe), "--listen", "tcp://127.0.0.1"], capture_output=True, text=True, timeout=10)
+    assert r.returncode == 2 and "use tcp://HOST:PORT" in r.stderr

@@ -271,3 +271,41 @@ def test_ready_is_not_sent_before_the_config_is_built(tmp_path):
         s.close()
     finally:
         srv.stop()
+
+
+def test_bad_listen_addresses_are_one_line_errors():
+    r = serve_cli("--listen", "udp://127.0.0.1:5")
+    assert r.returncode == 2 and r.stderr == ("controller.serve: --listen: bad address 'udp://127.0.0.1:5': use "
+                                              "unix:/path or tcp://HOST:PORT\n")
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen(1)
+        port = busy.getsockname()[1]
+        r = serve_cli("--listen", f"tcp://127.0.0.1:{port}")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert r.stderr.startswith(f"controller.serve: --listen tcp://127.0.0.1:{port}: cannot bind: Address already in use")
+
+
+@pytest.mark.parametrize("size, message", [(100, "shared memory of 100 bytes, expected 12288"),
+                                           (12288, "shared memory layout b'\\x00\\x00\\x00\\x00' v0 slot 0, "
+                                                   "expected b'PCSM' v1 slot 4096")])
+def test_a_bad_mailbox_is_refused(tmp_path, size, message):
+    """CONFIG with transport shm and a descriptor that is not a mailbox of this layout."""
+    import array
+
+    srv = Server(tmp_path, "--listen", f"unix:{tmp_path}/s.sock", "--forever")
+    fd = os.memfd_create("not-a-mailbox")
+    try:
+        os.ftruncate(fd, size)
+        s = raw_connect(srv.address)
+        s.sendall(json_msg(HELLO, {"protocol": 2, "auth": "none", "nonce": new_nonce().hex()}))
+        assert read_frame(s)[1] == CHALLENGE
+        s.sendmsg([json_msg(CONFIG, {"config": cf_config(), "transport": "shm"})],
+                  [(socket.SOL_SOCKET, socket.SCM_RIGHTS, array.array("i", [fd]))])
+        version, msg_type, body = read_frame(s)
+        assert msg_type == ERROR and body[8:].decode() == f"transport shm: {message}"
+        s.close()
+        assert srv.alive()
+    finally:
+        os.close(fd)
+        srv.stop()
