@@ -19,6 +19,7 @@
 #include <netinet/in.h>
 #include <netinet/tcp.h>
 #include <poll.h>
+#include <sched.h>
 #include <signal.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -320,8 +321,10 @@ static int read_exact(int fd, unsigned char *p, size_t n, double deadline)
             }
             if (k == 0 || (errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR))
                 return FRAME_CLOSED;
-            if (now_s() < spin_end)
+            if (now_s() < spin_end) {
+                sched_yield();         /* a master scheduled on this very core gets to run */
                 continue;
+            }
             spin_end = 0.0;
         }
         pfd.fd = fd;
