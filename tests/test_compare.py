@@ -22,6 +22,7 @@ from cosim.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCEN = [str(ROOT / "scenarios" / "nominal.yaml"), str(ROOT / "scenarios" / "robustness_mass.yaml")]
+IMPLICIT = [str(ROOT / "scenarios" / "nominal_implicit.yaml"), str(ROOT / "scenarios" / "robustness_mass_implicit.yaml")]
 FAST = ["--set", "record.mat=false", "--set", "record.plots=false"]
 SHORT = [*FAST, "--set", "time.stop=0.4", "--set", "metrics.steady_state_windows=[[0.25, 0.30]]"]
 
@@ -287,7 +288,7 @@ def test_evidence_links_of_the_shipped_scenarios_resolve():
     """Every evidence link names a section that exists (GitHub's heading anchors)."""
     import re
 
-    for path in [*SCEN, str(ROOT / "scenarios" / "nominal_fast_sampling.yaml")]:
+    for path in [*SCEN, *IMPLICIT, str(ROOT / "scenarios" / "nominal_fast_sampling.yaml")]:
         for key, dev in load_scenario(path).known_deviations.items():
             page, anchor = dev.evidence.split("#")
             heads = [ln.lstrip("#").strip() for ln in (ROOT / page).read_text().splitlines() if ln.startswith("#")]
@@ -300,3 +301,29 @@ def test_input_error_exits_2_and_writes_nothing(tmp_path, capsys):
     assert rc == 2
     assert "controllers[0].ism.alpha" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+# -- the implicit ISM's pair (the paper's two cases with v1: implicit) --------------------------------
+
+def test_the_implicit_pair_passes_with_its_own_bands_and_meets_what_it_claims(tmp_path):
+    """The implicit ISM at 1 ms meets convergence at tF, and no overshoot at 0.8 kg; what it misses
+    is accepted as measured, bounded values (docs/reproduction.md, the sampling study)."""
+    rc, doc, report = compare(tmp_path, *FAST, scenarios=IMPLICIT)
+    assert rc == 0, gate_failures(doc)
+    rows = {(r["scenario"], r["controller"]): r for r in doc["rows"]}
+    for scen in ("nominal_implicit", "robustness_mass_implicit"):
+        crit = {c["metric"]: c for c in rows[(scen, "ISM")]["criteria"]}
+        assert crit["convergence_time_s"]["passed"] and rows[(scen, "ISM")]["metrics"]["convergence_time_s"] <= 0.2
+        assert crit["pressure_min_Pa"]["passed"] and crit["pressure_max_Pa"]["passed"]
+    assert {c["metric"]: c for c in rows[("nominal_implicit", "ISM")]["criteria"]}["overshoot_percent"]["passed"]
+    # and it chatters far less than the explicit law of the shipped scenarios
+    explicit = {"nominal": 1.08e-3, "robustness_mass": 1.34e-3}   # the explicit ISM's accepted values
+    for case, e in explicit.items():
+        assert rows[(f"{case}_implicit", "ISM")]["metrics"]["steady_state_max_error_m"] < 0.3 * e
+
+
+def test_the_implicit_pair_catches_alpha_zero(tmp_path):
+    rc, doc, report = compare(tmp_path, *SHORT, "--set", "controllers.ISM.ism.alpha=0", scenarios=IMPLICIT[:1])
+    assert rc == 1
+    assert ("nominal_implicit", "ISM", "steady_state_max_error_m") in gate_failures(doc)
+    assert_named(report, "nominal_implicit", "ISM", "steady_state_max_error_m")
