@@ -258,6 +258,8 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
     if error is not None:
         manifest["error"] = str(error)
     if rec is None:
+        if interrupted:  # Ctrl-C during set-up: nothing was recorded, so nothing to keep
+            raise KeyboardInterrupt
         if error is not None:
             raise error
         raise CosimError("internal: the run ended before recording started")

@@ -18,3 +18,12 @@ def probe_fmu(tmp_path_factory) -> Path:
     from build_c import build_c_fmu
 
     return build_c_fmu("cosim_exchange_probe", tmp_path_factory.mktemp("probe_fmu"))
+
+
+def default_sigint() -> None:
+    """preexec_fn for a child that a test interrupts with SIGINT: Ctrl-C's default action, even when
+    the test session itself was started with SIGINT ignored (a background job of a shell), which a
+    child would otherwise inherit -- and Python then installs no KeyboardInterrupt handler."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from _fixtures import probe_fmu  # noqa: F401
+from _fixtures import default_sigint, probe_fmu  # noqa: F401
 from cosim.errors import SimulationFault
 from cosim.master import run_one
 from cosim.recording import read_timeseries
@@ -113,7 +113,7 @@ record: {{mat: false, plots: false}}
 def _start_run(tmp_path, fmu):
     out = tmp_path / "out"
     proc = subprocess.Popen(COSIM + ["run", str(_scenario_file(tmp_path, fmu)), "--quiet", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)
     manifest = out / "long" / "CF" / "manifest.json"
     deadline = time.monotonic() + 120
     while not manifest.is_file():  # written once the plant and the controller are up

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from _fixtures import default_sigint
 from cosim.errors import ScenarioError
 from cosim.scenario import METRIC_NAMES
 from cosim.sweep import (WALL_TIME_COLUMNS, comparable, execute_task, load_sweep, read_runs,
@@ -392,7 +393,8 @@ def test_ctrl_c_on_a_local_sweep_exits_130_and_leaves_no_process(tmp_path):
     cosim = Path(sys.executable).with_name("cosim")
     proc = subprocess.Popen([str(cosim), "sweep", str(p), "--workers", "2", "--out", str(out), "--quiet",
                              "--set", "time.stop=0.3"], cwd=ROOT, start_new_session=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=default_sigint)
     runs_csv = out / "t" / "runs.csv"
     try:
         deadline = time.monotonic() + 300
