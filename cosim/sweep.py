@@ -877,8 +877,8 @@ class DaskExecutor:
             if address == "local":
                 import dask
 
-                # forkserver workers leave with os._exit, skipping an interpreter finalisation that
-                # can abort after FMUs were loaded (seen as "free(): corrupted ..." at shutdown)
+                # forkserver: workers start from a clean, single-threaded server process, not as a
+                # fork of this one (whose threads and locks a fork would copy half-way)
                 dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
                 self._cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                              dashboard_address=None)
