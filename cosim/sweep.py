@@ -394,7 +394,8 @@ def execute_task(task: dict) -> dict:
         sc._source = task["source"]  # type: ignore[attr-defined]
         sc._sha256 = task["key"]  # type: ignore[attr-defined]
         spec = next(c for c in sc.controllers if c.name == task["controller"])
-        if task.get("reuse_controller", True) and spec.kind in ("ism", "cf") and spec.transport == "unix":
+        if task.get("reuse_controller", True) and spec.kind in ("ism", "cf") and spec.transport == "unix" \
+                and spec.remote is None:
             spin = float(task.get("spin_us", 0.0))
             factory = lambda: _controller_server(spin).connect(sc, spec)  # noqa: E731
         else:
@@ -876,8 +877,8 @@ class DaskExecutor:
             if address == "local":
                 import dask
 
-                # forkserver workers leave with os._exit, skipping an interpreter finalisation that
-                # can abort after FMUs were loaded (seen as "free(): corrupted ..." at shutdown)
+                # forkserver: workers start from a clean, single-threaded server process, not as a
+                # fork of this one (whose threads and locks a fork would copy half-way)
                 dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
                 self._cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                              dashboard_address=None)
