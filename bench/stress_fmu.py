@@ -10,6 +10,8 @@ Prints figures; it is not a test (tests/test_fmu_hosts.py holds the assertions).
    API: instantiate, initialise, --steps doSteps of 1 ms, terminate, free (which also unloads the
    FMU's library). Reported: exit codes (an abort is a signal), time per cycle, and the process's
    resident memory (RSS) growth from cycle 10 to the last (target: <= 1 MB over 1,000 cycles).
+   The same loop on the tests' first-order C FMU (no Python inside) shows what fmpy itself costs;
+   the same cycles through raw ctypes, and in a C importer, show what the FMU itself costs.
 2. --scripts N: the plain user script of issue 10 (two `simulate_fmu` calls of 0.2 s) in N fresh
    processes: how many exit 0 with nothing on stderr.
 3. --valgrind: the C importer (tests/hosts/c_host.c) running 2 cycles of 20 steps under valgrind's
@@ -71,6 +73,34 @@ wall = time.perf_counter() - t0
 per = (time.perf_counter() - t10) / max(1, cycles - 10) if cycles > 10 else wall / cycles
 print(json.dumps({"rss": marks, "per_cycle_s": per, "first10_s": t10 - t0 if cycles > 10 else wall,
                   "final_y": y}), flush=True)
+"""
+
+RAW = r"""
+import ctypes, json, os, sys, _ctypes
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import defaultCallbacks
+fmu, cycles = sys.argv[1], int(sys.argv[2])
+md = read_model_description(fmu)
+d = str(extract(fmu))
+path = os.path.join(d, "binaries", "linux64", md.coSimulation.modelIdentifier + ".so")
+uri = ("file://" + d + "/resources").encode()
+page = os.sysconf("SC_PAGE_SIZE")
+def rss():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * page
+for c in range(cycles):
+    lib = ctypes.CDLL(path)
+    lib.fmi2Instantiate.restype = ctypes.c_void_p
+    lib.fmi2Instantiate.argtypes = [ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p,
+                                    ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
+    lib.fmi2FreeInstance.argtypes = [ctypes.c_void_p]
+    comp = lib.fmi2Instantiate(b"raw", 1, md.guid.encode(), uri, ctypes.addressof(defaultCallbacks), 0, 0)
+    assert comp
+    lib.fmi2FreeInstance(comp)
+    _ctypes.dlclose(lib._handle)
+    if c == 9:
+        r10 = rss()
+print(json.dumps({"rss10": r10, "rss_end": rss()}))
 """
 
 SCRIPT = r"""
@@ -159,6 +189,17 @@ def cycles(fmu: str, n: int, steps: int, processes: int) -> None:
                       f"(first 10: {d['first10_s']:.2f} s); RSS {rss[9] / 2**20:.1f} MB after 10 cycles, "
                       f"growth {growth:+.3f} MB over the last {n - 10}; whole process {wall:.1f} s")
         print(f"aborts or stderr output (plant): {aborts} of {processes} processes")
+        print("through raw ctypes (no fmpy objects; the library loaded and unloaded in every cycle, "
+              "instantiate and free only):")
+        for label, path in [("plant", fmu), ("control: first-order C FMU", control)]:
+            r = subprocess.run([sys.executable, "-c", RAW, path, str(n)], capture_output=True, text=True)
+            line = next((ln for ln in r.stdout.splitlines() if ln.startswith("{")), None)
+            if line is None:
+                print(f"  {label}: {_signal_name(r.returncode)}: {r.stderr[-300:]}")
+                continue
+            d = json.loads(line)
+            print(f"  {label}: {_signal_name(r.returncode)}; RSS growth {(d['rss_end'] - d['rss10']) / 2**20:+.3f} MB "
+                  f"over the last {n - 10} cycles")
         print("through a C importer with no Python of its own (tests/hosts/c_host.c; the library stays loaded):")
         print("  plant: " + _c_host(fmu, n, steps, td))
 
