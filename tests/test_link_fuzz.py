@@ -33,6 +33,24 @@ def _fds(pid: int) -> int:
     return len(os.listdir(f"/proc/{pid}/fd"))
 
 
+def _settled_fds(pid: int, at_most: int | None = None, timeout: float = 5.0) -> int:
+    """The server's descriptor count once it has finished closing the last connection: with
+    `at_most`, as soon as the count is back to it (a leaked descriptor never comes back, so the
+    timeout then returns the higher count); without, once the count holds for 0.3 s."""
+    deadline = time.monotonic() + timeout
+    last, since = _fds(pid), time.monotonic()
+    while time.monotonic() < deadline:
+        time.sleep(0.02)
+        n = _fds(pid)
+        if at_most is not None and n <= at_most:
+            return n
+        if n != last:
+            last, since = n, time.monotonic()
+        elif at_most is None and time.monotonic() - since >= 0.3:
+            return n
+    return _fds(pid)
+
+
 class Fuzzer:
     """One connection per call, of a kind drawn at random; `key` authenticates the sessions that
     get through the handshake (to send garbage inside them)."""
@@ -177,11 +195,11 @@ def test_fuzz_python_server(tmp_path):
         fz = Fuzzer(srv.address, key, seed=14)
         for _ in range(100):
             fz.one()
-        rss0, fds0 = _rss_kib(srv.proc.pid), _fds(srv.proc.pid)
+        rss0, fds0 = _rss_kib(srv.proc.pid), _settled_fds(srv.proc.pid)
         for i in range(900):
             fz.one()
             assert srv.alive(), f"server died at connection {100 + i}: {srv.log()[-2000:]}"
-        rss1, fds1 = _rss_kib(srv.proc.pid), _fds(srv.proc.pid)
+        rss1, fds1 = _rss_kib(srv.proc.pid), _settled_fds(srv.proc.pid, at_most=fds0)
         _proper_session(srv.address, key)
         assert srv.alive()
     finally:
@@ -203,7 +221,7 @@ def test_fuzz_python_server_on_a_unix_socket_with_stray_descriptors(tmp_path):
     try:
         _proper_session(srv.address, None)
         fz = Fuzzer(srv.address, None, seed=13)
-        rss0, fds0 = _rss_kib(srv.proc.pid), _fds(srv.proc.pid)
+        rss0, fds0 = _rss_kib(srv.proc.pid), _settled_fds(srv.proc.pid)
         for i in range(200):
             if i % 4:
                 fz.one()
@@ -223,13 +241,14 @@ def test_fuzz_python_server_on_a_unix_socket_with_stray_descriptors(tmp_path):
                 os.close(w)
                 s.close()
         assert srv.alive()
-        rss1, fds1 = _rss_kib(srv.proc.pid), _fds(srv.proc.pid)
+        rss1, fds1 = _rss_kib(srv.proc.pid), _settled_fds(srv.proc.pid, at_most=fds0)
         _proper_session(srv.address, None)
     finally:
         srv.stop()
     assert "Traceback" not in srv.log()
     assert "transport shm: CONFIG must carry exactly one file descriptor, got 2" in srv.log()
-    assert fds1 == fds0 and rss1 - rss0 < 8 * 1024
+    assert fds1 == fds0, f"file descriptors {fds0} -> {fds1}"
+    assert rss1 - rss0 < 8 * 1024, f"RSS grew {rss0} -> {rss1} KiB"
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc is not installed")
