@@ -74,12 +74,11 @@ def output_chattering_rms(t: np.ndarray, e: np.ndarray, windows: list[tuple[floa
                           cutoff_Hz: float = CHATTER_CUTOFF_HZ) -> float:
     """RMS of e high-passed above ``cutoff_Hz`` on the steady-state windows, m.
 
-    Each window is filtered on its own (zero-phase 4th-order Butterworth high-pass, scipy's
-    sosfiltfilt), so that the steps between holds do not leak in; the RMS is taken over all the
-    filtered samples of all windows. NaN when no window holds enough samples to filter, or the
-    sampling does not resolve the cut-off (sampling frequency <= 2 cut-off)."""
-    from scipy.signal import butter, sosfiltfilt
-
+    Each window is filtered on its own (zero-phase 4th-order Butterworth high-pass, as scipy's
+    ``sosfiltfilt(butter(4, cutoff_Hz, "highpass", fs=fs, output="sos"), e)``: :func:`butter_highpass_sos`
+    and :func:`sosfiltfilt`), so that the steps between holds do not leak in; the RMS is taken over
+    all the filtered samples of all windows. NaN when no window holds enough samples to filter, or
+    the sampling does not resolve the cut-off (sampling frequency <= 2 cut-off)."""
     parts = []
     for a, b in windows:
         m = (t >= a - 1e-12) & (t <= b + 1e-12)
@@ -89,13 +88,80 @@ def output_chattering_rms(t: np.ndarray, e: np.ndarray, windows: list[tuple[floa
         fs = (tt.size - 1) / (tt[-1] - tt[0])
         if fs <= 2.0 * cutoff_Hz:
             return math.nan
-        sos = butter(4, cutoff_Hz, btype="highpass", fs=fs, output="sos")
+        sos = butter_highpass_sos(4, cutoff_Hz, fs)
         if tt.size <= 3 * (2 * len(sos) + 1):        # sosfiltfilt's edge padding
             continue
         parts.append(sosfiltfilt(sos, ee))
     if not parts:
         return math.nan
     return float(np.sqrt(np.mean(np.square(np.concatenate(parts)))))
+
+
+# The chattering filter is written out here rather than taken from scipy.signal, whose import costs
+# about half a second, a third of a whole `cosim run` (docs/master.md, "Start-up"); the test suite
+# checks it against scipy.signal (tests/test_metrics.py).
+
+def butter_highpass_sos(order: int, cutoff_Hz: float, fs: float) -> np.ndarray:
+    """Digital Butterworth high-pass of even ``order`` as second-order sections, rows
+    [b0, b1, b2, 1, a1, a2]: the analog prototype's poles -exp(i*pi*m/(2 order)),
+    m = -order+1, -order+3, ..., order-1, mapped to a high-pass at the pre-warped cut-off
+    2 fs tan(pi cutoff/fs) (s -> w/s, zeros at s = 0) and to z by the bilinear transform
+    z = (2 fs + s)/(2 fs - s) (zeros at z = 1); conjugate poles paired, the sections ordered with
+    the poles nearest the unit circle last, the gain in the first section (as scipy's zpk2sos)."""
+    if order % 2:
+        raise ValueError("butter_highpass_sos: even orders only")
+    m = np.arange(-order + 1, order, 2)
+    p_analog = -np.exp(1j * np.pi * m / (2 * order))
+    warped = 2.0 * fs * math.tan(math.pi * cutoff_Hz / fs)
+    fs2 = 2.0 * fs
+    p_hp = warped / p_analog
+    p = (fs2 + p_hp) / (fs2 - p_hp)
+    k = float(np.real(fs2 ** order / np.prod(fs2 - p_hp)))
+    upper = sorted((q for q in p if q.imag > 0), key=abs)        # one pole of each conjugate pair
+    sos = np.array([[1.0, -2.0, 1.0, 1.0, -2.0 * q.real, abs(q) ** 2] for q in upper])
+    sos[0, :3] *= k
+    return sos
+
+
+def _sosfilt(sos: np.ndarray, x: np.ndarray, zi: np.ndarray) -> np.ndarray:
+    """The cascade of sections in direct form II transposed, from state ``zi`` (sections x 2)."""
+    y = [float(v) for v in x]
+    for (b0, b1, b2, _, a1, a2), (z0, z1) in zip(sos.tolist(), zi.tolist()):
+        for i, xi in enumerate(y):
+            yi = b0 * xi + z0
+            z0 = b1 * xi - a1 * yi + z1
+            z1 = b2 * xi - a2 * yi
+            y[i] = yi
+    return np.array(y)
+
+
+def _sosfilt_zi(sos: np.ndarray) -> np.ndarray:
+    """The sections' states of a steady unit step response (each section's lfilter_zi, scaled by
+    the DC gain of the sections before it)."""
+    zi = np.empty((len(sos), 2))
+    scale = 1.0
+    for i, (b0, b1, b2, _, a1, a2) in enumerate(sos.tolist()):
+        # (I - A^T) z = b[1:] - a[1:] b0 with A the companion matrix of [1, a1, a2]
+        r0, r1 = b1 - a1 * b0, b2 - a2 * b0
+        z0 = (r0 + r1) / (1.0 + a1 + a2)
+        zi[i] = scale * z0, scale * (r1 - a2 * z0)
+        scale *= (b0 + b1 + b2) / (1.0 + a1 + a2)
+    return zi
+
+
+def sosfiltfilt(sos: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Zero-phase filtering: forward then backward through the sections, from steady-state initial
+    conditions, on ``x`` extended at both ends by 3 (2 sections + 1) samples of odd reflection
+    (scipy.signal.sosfiltfilt's defaults)."""
+    n = 3 * (2 * len(sos) + 1)
+    x = np.asarray(x, dtype=float)
+    if x.size <= n:
+        raise ValueError(f"sosfiltfilt: {x.size} samples, more than {n} needed")
+    ext = np.concatenate((2 * x[0] - x[n:0:-1], x, 2 * x[-1] - x[-2:-n - 2:-1]))
+    zi = _sosfilt_zi(sos)
+    y = _sosfilt(sos, ext, zi * ext[0])
+    y = _sosfilt(sos, y[::-1], zi * y[-1])[::-1]
+    return y[n:-n]
 
 
 def compute_metrics(data: dict[str, np.ndarray], *, band: float, t_conv_end: float,

@@ -81,6 +81,25 @@ def test_output_chattering_of_a_sine_on_a_slow_drift():
     assert np.isnan(output_chattering_rms(t, e, [(2.0, 3.0)]))
 
 
+@pytest.mark.parametrize("fs", [200.0, 1000.0, 10000.0, 1000.0 / 3])
+def test_chattering_filter_is_scipys(fs):
+    """The chattering filter written out in cosim.metrics (no scipy.signal import at run time)
+    gives scipy.signal's butter + sosfiltfilt to rounding: the same sections, the same output."""
+    from scipy.signal import butter, sosfiltfilt
+
+    ref = butter(4, 50.0, btype="highpass", fs=fs, output="sos")
+    sos = m.butter_highpass_sos(4, 50.0, fs)
+    assert np.max(np.abs(sos - ref)) <= 1e-14 * np.max(np.abs(ref))
+    rng = np.random.default_rng(7)
+    for n in (16, 176, 1001):
+        x = 1e-4 * rng.normal(size=n) + np.linspace(-1e-3, 2e-3, n) ** 2
+        want = sosfiltfilt(ref, x)
+        got = m.sosfiltfilt(sos, x)
+        assert np.max(np.abs(got - want)) <= 1e-12 * np.max(np.abs(want))
+    with pytest.raises(ValueError):
+        m.sosfiltfilt(sos, np.zeros(15))
+
+
 def test_deviation_check_band_in_both_directions():
     from cosim.metrics import deviation_check
 
