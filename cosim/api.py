@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .errors import CosimError
-from .master import OpenLoopSource, RunResult, check_events, run_one
+from .master import Background, OpenLoopSource, RunResult, check_events, run_one
 from .scenario import Scenario, load_scenario  # noqa: F401  (re-exported)
 
 
@@ -23,8 +23,10 @@ def run_scenario(sc: Scenario, controller: str | None = None, out: str | Path = 
     """Run every controller of ``sc`` (or only ``controller``); one RunResult each.
 
     The controller processes are started together, in the background, while the plant loads, so
-    their start-up costs overlap. A run that stops on a fault does not stop the others: when every
-    run is done, the first fault is raised again, with ``.results`` holding all the results."""
+    their start-up costs overlap; the figures are drawn by a helper process that imports matplotlib
+    meanwhile (cosim/render.py), each run's while the next one runs. A run that stops on a fault
+    does not stop the others: when every run is done (figures included), the first fault is raised
+    again, with ``.results`` holding all the results."""
     from concurrent.futures import ThreadPoolExecutor
 
     from .errors import SimulationFault
@@ -38,6 +40,7 @@ def run_scenario(sc: Scenario, controller: str | None = None, out: str | Path = 
     factories = {n: _factory(sc, n) for n in names}  # every input checked before anything starts
     spawned = [n for n in names if _spawns_process(sc, n)]
     results, faults, used = [], [], set()
+    background = Background(figures=sc.record.plots)
     pool = ThreadPoolExecutor(max_workers=max(1, len(spawned)), thread_name_prefix="controller-start")
     futures = {n: pool.submit(factories[n]) for n in spawned}
     try:
@@ -48,7 +51,7 @@ def run_scenario(sc: Scenario, controller: str | None = None, out: str | Path = 
                 used.add(name)
                 return fut.result() if fut is not None else factories[name]()
             try:
-                results.append(run_one(sc, name, make, Path(out), progress=progress))
+                results.append(run_one(sc, name, make, Path(out), progress=progress, background=background))
             except SimulationFault as e:
                 faults.append(e)
                 res = getattr(e, "result", None)
@@ -59,6 +62,7 @@ def run_scenario(sc: Scenario, controller: str | None = None, out: str | Path = 
             if name not in used:  # never handed to a run (an error or Ctrl-C stopped us first)
                 fut.add_done_callback(lambda f: f.exception() is None and f.result().close())
         pool.shutdown(wait=False)
+        background.wait()
     if faults:
         faults[0].results = results  # type: ignore[attr-defined]
         raise faults[0]

@@ -147,7 +147,13 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import os
     import warnings
+
+    from . import ONE_THREAD_ENV
+
+    for k, v in ONE_THREAD_ENV.items():  # before numpy loads; inherited by the processes a run starts
+        os.environ.setdefault(k, v)
 
     def _one_line(message, category, filename, lineno, file=None, line=None):
         print(f"cosim: warning: {message}", file=sys.stderr)

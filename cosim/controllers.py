@@ -4,6 +4,7 @@ configuration each controller process receives."""
 from __future__ import annotations
 
 from functools import lru_cache
+from pathlib import Path
 
 from .errors import CosimError
 
@@ -26,11 +27,16 @@ def _flow_fit(p_supply: float, p_exhaust: float, T_supply: float):
     import os
 
     from controller.model import FlowPolynomials, fit_flow_polynomials
-    from plant_fmu.flow_table import TABLE_PATH
+    import plant_fmu
+    from plant_fmu.build import DATA_FILES
 
     from .fmu import cache_root
 
-    key = hashlib.sha256(TABLE_PATH.read_bytes() + repr((p_supply, p_exhaust, T_supply)).encode()).hexdigest()
+    # the table file named by the plant's build list (plant_fmu.flow_table.TABLE_PATH): importing
+    # plant_fmu.flow_table (numba) costs ~0.15-0.5 s of a run's start-up, and is needed only when
+    # the fit is not cached yet
+    table = Path(plant_fmu.__file__).parent / DATA_FILES[0]
+    key = hashlib.sha256(table.read_bytes() + repr((p_supply, p_exhaust, T_supply)).encode()).hexdigest()
     path = cache_root() / "flowfit" / f"{key[:24]}.json"
     try:
         return FlowPolynomials.from_dict(json.loads(path.read_text()))

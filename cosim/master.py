@@ -30,7 +30,7 @@ from .manipulators import Delay, Events, plan_events
 from .pacing import Pacer, lateness_figure
 from .sensors import Sensors, active as sensors_active
 from .observers import PHYSICAL_RANGE, ProgressBar, RangeCheck  # noqa: F401  (PHYSICAL_RANGE re-exported)
-from .recording import Recorder, sanitize, utc_now, versions, write_json_atomic
+from .recording import Recorder, sanitize, utc_now, versions, write_json_atomic, write_mat
 from .units import parse_unit
 
 MEASUREMENTS = ["y", "v", "a", "p_P", "p_N", "T_P", "T_N"]
@@ -136,12 +136,17 @@ def plant_y0(sc) -> float:
     return float(v) if isinstance(v, (int, float)) else float(parse_unit(v.unit).to_si(v.value))
 
 
-def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: bool = True) -> RunResult:
+def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: bool = True,
+            background: "Background | None" = None) -> RunResult:
     """Run the scenario ``sc`` with one controller; write results under out_root/<scenario>/<run>.
 
     Sets up the plant, the controller, the observers and the manipulators, runs the stepping
     algorithm (cosim/algorithm.py), then writes the manifest, the metrics and the figures, on every
-    path: a run stopped by a fault or Ctrl-C keeps what it recorded, marked incomplete."""
+    path: a run stopped by a fault or Ctrl-C keeps what it recorded, marked incomplete.
+
+    With ``background`` (a :class:`Background`), closing the controller (waiting for its process to
+    leave) and drawing the figures are handed to it, and are done once ``background.wait()``
+    returns; without, they are done before this returns."""
     from controller.trajectory import trajectory_from_spec
 
     traj = trajectory_from_spec(sc.reference)
@@ -233,10 +238,10 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         for close in closers:
             close()
         if ctrl is not None:
-            try:
-                ctrl.close()
-            except Exception:
-                pass
+            if background is not None:
+                background.close(ctrl)
+            else:
+                _close_quietly(ctrl)
         plant.close()
         if rec is not None:
             rec.close()
@@ -262,7 +267,8 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
             raise error
         raise CosimError("internal: the run ended before recording started")
     metrics, crits = _finish(sc, run_name, out_dir, manifest, rec.data(), traj, closed_loop,
-                             [e["applied_at_s"] for e in manifest.get("events", [])])
+                             [e["applied_at_s"] for e in manifest.get("events", [])],
+                             background.figures if background is not None else None)
     if pacer is not None and manifest["realtime"].get("steps"):
         metrics["lateness_p99_us"] = manifest["realtime"]["lateness_p99_us"]
         if sc.record.plots:
@@ -312,8 +318,45 @@ def _exchange(plant, ctrl, closed_loop: bool, manipulated: bool):
     return ex, take
 
 
-def _finish(sc, run_name, out_dir, manifest, data, traj, closed_loop, marks=()):
-    """Manifest, metrics and criteria, .mat and figures of a run (complete or not)."""
+def _close_quietly(ctrl) -> None:
+    try:
+        ctrl.close()
+    except Exception:  # the run's own error (if any) says what went wrong; this is only the tidy-up
+        pass
+
+
+class Background:
+    """What a run hands off so that the next run can start at once: closing its controller (BYE
+    sent at once; the wait for the process to leave, 50-100 ms, in a thread) and, with
+    ``figures=True``, drawing its figures in a :class:`cosim.render.FigureWorker`, started here so
+    that it imports matplotlib while the plant loads. :meth:`wait` returns when all of it is done."""
+
+    def __init__(self, figures: bool = False):
+        from .render import FigureWorker
+
+        self.figures = FigureWorker() if figures else None
+        self._threads: list = []
+
+    def close(self, ctrl) -> None:
+        import threading
+
+        t = threading.Thread(target=_close_quietly, args=(ctrl,), name="controller-close", daemon=True)
+        t.start()
+        self._threads.append(t)
+
+    def wait(self) -> None:
+        """Join the controller closes and the figures (CosimError if figures failed)."""
+        for t in self._threads:
+            t.join()
+        self._threads.clear()
+        if self.figures is not None:
+            figures, self.figures = self.figures, None
+            figures.wait()
+
+
+def _finish(sc, run_name, out_dir, manifest, data, traj, closed_loop, marks=(), figures=None):
+    """Manifest, metrics and criteria, .mat and figures of a run (complete or not); ``figures``: a
+    FigureWorker that draws them (else they are drawn here)."""
     metrics, crits = {}, []
     write_json_atomic(out_dir / "manifest.json", sanitize(manifest))
     if data is not None and len(data["time"]) > 1 and closed_loop:
@@ -333,15 +376,13 @@ def _finish(sc, run_name, out_dir, manifest, data, traj, closed_loop, marks=()):
              "settings": {"convergence_band_m": band, "convergence_window_end_s": t_end,
                           "steady_state_windows_s": windows}}))
     if data is not None and sc.record.mat:
-        _write_mat(out_dir / "timeseries.mat", data)
+        write_mat(out_dir / "timeseries.mat", data)
     if data is not None and sc.record.plots and len(data["time"]) > 1:
-        from .plots import run_figures
+        if figures is not None:
+            figures.submit(data, out_dir, f"{sc.name} / {run_name}", marks)
+        else:
+            from .plots import run_figures
 
-        run_figures(data, out_dir, title=f"{sc.name} / {run_name}", events=marks)
+            run_figures(data, out_dir, title=f"{sc.name} / {run_name}", events=marks)
     return metrics, crits
 
-
-def _write_mat(path: Path, data: dict) -> None:
-    from scipy.io import savemat
-
-    savemat(path, {k: v for k, v in data.items()}, do_compression=True)

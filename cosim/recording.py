@@ -140,6 +140,37 @@ class Recorder:
         return {name: arr[:, i] for i, name in enumerate(self.columns)}
 
 
+def write_mat(path: Path, data: dict[str, np.ndarray]) -> None:
+    """Write ``data`` (name -> 1-D float array) as a MATLAB 5 MAT-file: one compressed 1 x n double
+    row vector per name, as ``scipy.io.savemat(path, data, do_compression=True)`` writes it
+    (scipy.io.loadmat and MATLAB read it back; tests/test_master_semantics.py). Written here because
+    importing scipy.io costs ~0.3 s of a run (docs/master.md, "Start-up"). Atomic: a .tmp file
+    replaced at the end."""
+    import struct
+    import zlib
+
+    def element(kind: int, payload: bytes) -> bytes:
+        # tag (type, byte count) and the payload padded to 8 bytes (MAT-file format, "Data element")
+        return struct.pack("<II", kind, len(payload)) + payload + b"\0" * (-len(payload) % 8)
+
+    mi_int8, mi_int32, mi_uint32, mi_double, mi_matrix, mi_compressed = 1, 5, 6, 9, 14, 15
+    mx_double_class = 6
+    head = f"MATLAB 5.0 MAT-file Platform: {os.name}, Created on: {time.asctime()} by pneumatic-cosim"
+    out = [head.encode("ascii")[:116].ljust(116, b" ") + b"\0" * 8 + struct.pack("<H", 0x0100) + b"IM"]
+    for name, values in data.items():
+        v = np.ascontiguousarray(values, dtype="<f8").ravel()
+        matrix = (element(mi_uint32, struct.pack("<II", mx_double_class, 0))
+                  + element(mi_int32, struct.pack("<ii", 1, v.size))
+                  + element(mi_int8, name.encode("ascii"))
+                  + element(mi_double, v.tobytes()))
+        packed = zlib.compress(struct.pack("<II", mi_matrix, len(matrix)) + matrix)
+        out.append(struct.pack("<II", mi_compressed, len(packed)) + packed)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        f.write(b"".join(out))
+    os.replace(tmp, path)
+
+
 def read_timeseries(path: Path) -> dict[str, np.ndarray]:
     arr = np.genfromtxt(path, delimiter=",", names=True)
     if arr.shape == ():

@@ -538,11 +538,7 @@ def _manifest_fmu_sha(run_dir) -> str | None:
         return None
 
 
-#: BLAS/OpenMP thread pools of one thread in workers and controller servers. With several processes
-#: per core, multi-threaded BLAS on the controllers' small matrices spins and oversubscribes the
-#: cores (the CF design took 0.05-0.3 s instead of 0.03 s here). Dask's nanny sets the same
-#: variables by default (distributed.nanny.pre-spawn-environ). A value already set is kept.
-ONE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+from . import ONE_THREAD_ENV  # noqa: E402  (one BLAS thread in workers and controller servers)
 
 _BUSY = False
 _INTERRUPTED = False

@@ -1,0 +1,169 @@
+"""Figures off the master's critical path: a helper process renders each run's figures.
+
+Importing matplotlib and drawing a run's three figures cost about as much CPU as the whole run
+(docs/master.md, "Start-up"). :class:`FigureWorker` starts ``python -m cosim.render`` at the
+beginning of ``run_scenario``: it imports matplotlib while the master loads the plant and steps the
+first run, then renders the figures of each run handed to it (:meth:`FigureWorker.submit`) in a
+child forked from itself, so that the figures of two runs are drawn side by side on two cores while
+the master goes on with the next run. The figures are the same files, byte for byte, as
+``cosim.plots.run_figures`` draws in the master's own process (tests/test_run_outputs.py).
+
+Messages on the worker's stdin and stdout are pickles with an 8-byte length in front: a job
+``(job_id, data, out_dir, title, events)``, a result ``(job_id, error or None)``. The worker leaves
+when its stdin closes, once its jobs are done.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+from .errors import CosimError
+
+_LEN = struct.Struct("<Q")
+
+
+def _send(f, obj) -> None:
+    blob = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    f.write(_LEN.pack(len(blob)) + blob)
+    f.flush()
+
+
+def _read_exactly(fd: int, n: int) -> bytes | None:
+    parts, got = [], 0
+    while got < n:
+        chunk = os.read(fd, n - got)
+        if not chunk:
+            return None
+        parts.append(chunk)
+        got += len(chunk)
+    return b"".join(parts)
+
+
+def _receive(fd: int):
+    head = _read_exactly(fd, _LEN.size)
+    if head is None:
+        return None
+    blob = _read_exactly(fd, _LEN.unpack(head)[0])
+    if blob is None:
+        return None
+    return pickle.loads(blob)
+
+
+class FigureWorker:
+    """The figure process of one ``run_scenario`` (or any caller that renders several runs)."""
+
+    def __init__(self):
+        from . import ONE_THREAD_ENV
+
+        env = {**ONE_THREAD_ENV, **os.environ}
+        root = str(Path(__file__).resolve().parents[1])
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        self.proc = subprocess.Popen([sys.executable, "-m", "cosim.render"], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, env=env)
+        self.jobs: dict[int, str] = {}
+        self._broken: str | None = None
+
+    def submit(self, data: dict, out_dir: Path, title: str, events=()) -> None:
+        """Render ``cosim.plots.run_figures(data, out_dir, title, events)`` in the worker."""
+        job = len(self.jobs)
+        self.jobs[job] = title
+        if self._broken is None:
+            try:
+                _send(self.proc.stdin, (job, data, str(out_dir), title, list(events)))
+            except (BrokenPipeError, OSError) as e:
+                self._broken = f"the figure process is gone ({e})"
+
+    def wait(self) -> None:
+        """Wait until every figure is written; raise CosimError naming the runs whose figures failed."""
+        try:
+            self.proc.stdin.close()
+        except OSError:
+            pass
+        errors, done = [], set()
+        fd = self.proc.stdout.fileno()
+        while True:
+            msg = _receive(fd)
+            if msg is None:
+                break
+            job, err = msg
+            done.add(job)
+            if err:
+                errors.append(f"{self.jobs.get(job, job)}: {err}")
+        self.proc.stdout.close()
+        code = self.proc.wait()
+        lost = [t for j, t in self.jobs.items() if j not in done]
+        if lost:
+            why = self._broken or f"the figure process exited with status {code}"
+            errors.append(f"{', '.join(lost)}: not drawn ({why})")
+        if errors:
+            raise CosimError("figures failed: " + "; ".join(errors))
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+def _render(conn, job, data, out_dir, title, events) -> None:  # pragma: no cover - a forked child
+    from .plots import run_figures
+
+    try:
+        run_figures(data, Path(out_dir), title=title, events=events)
+        conn.send((job, None))
+    except Exception as e:  # reported to the master, which names the run
+        conn.send((job, " ".join(f"{type(e).__name__}: {e}".split())))
+    finally:
+        conn.close()
+
+
+def main() -> int:  # pragma: no cover - runs in the figure process
+    """The figure process: import matplotlib now, then draw each job in a forked child."""
+    import multiprocessing as mp
+    import signal
+    from multiprocessing.connection import wait
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the master, which waits for us
+    from . import plots  # noqa: F401  (matplotlib, before the first job arrives)
+
+    ctx = mp.get_context("fork")  # this process has one thread: forking it is safe
+    stdin = sys.stdin.buffer.fileno()
+    out = sys.stdout.buffer
+    limit = max(1, os.cpu_count() or 1)
+    queue, running = [], {}  # running: receiving end -> (process, job)
+    open_in = True
+    while open_in or queue or running:
+        while queue and len(running) < limit:
+            job = queue.pop(0)
+            r, w = ctx.Pipe(duplex=False)
+            p = ctx.Process(target=_render, args=(w, *job), daemon=True)
+            p.start()
+            w.close()
+            running[r] = (p, job[0])
+        ready = wait(([stdin] if open_in else []) + list(running))
+        for obj in ready:
+            if obj == stdin:
+                job = _receive(stdin)
+                if job is None:
+                    open_in = False
+                else:
+                    queue.append(job)
+                continue
+            p, job_id = running.pop(obj)
+            try:
+                msg = obj.recv()
+            except EOFError:
+                msg = None
+            p.join()
+            if msg is None:
+                msg = (job_id, f"the drawing process ended with status {p.exitcode}")
+            _send(out, msg)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
