@@ -6,15 +6,19 @@ At each communication point t_k = t_0 + k·h, k = 0..N (docs/master.md, "Timing 
    range checks, real-time pacing);
 2. the measurements [y, v, a, p_P, p_N, T_P, T_N] are taken from the outputs, the *measurement
    manipulators* change them (sensor models, measurement events), and they are sent with t_k;
-3. the controller's reply u_k is checked; the *command manipulators* form the input applied on
-   [t_k, t_{k+1}) (the controller delay first, then command events); the *plant manipulators* set
-   FMU inputs and tunable parameters (plant events); ``plant.write_inputs()``;
+3. the controller's reply u_k is checked (NaN or inf stops the run) and its u_P, u_N become the
+   input applied on [t_k, t_{k+1}); the *command manipulators* change it (the controller delay,
+   command events); the *plant manipulators* set FMU inputs and tunable parameters (plant events);
 4. the *exchange observers* (read only: recording, progress) see the whole exchange;
-5. ``plant.do_step(t_k, h)``, except after the last sample.
+5. ``plant.write_inputs()`` and ``plant.do_step(t_k, h)``, except after the last sample (no doStep).
 
 The interfaces are narrow: an observer or manipulator is an object with ``apply(k, t, ex)`` where
 ``ex`` is the :class:`Exchange` of preallocated buffers. Observers only read ``ex``; manipulators
 write ``ex.meas`` (measurement stage) or ``ex.inputs`` (command stage), or the FMU (plant stage).
+
+The per-step path allocates no array and looks up no attribute: every buffer, bound method and
+compiled check is fetched once before the loop; the controller writes its reply into ``ex.res``
+(docs/master.md, "The per-step path").
 """
 
 from __future__ import annotations
@@ -36,8 +40,12 @@ class Exchange:
     inputs: np.ndarray           # plant inputs applied on [t_k, t_k+1): [u_P, u_N]
     output_names: list
     controller_names: list
-    res: np.ndarray = None       # the controller's outputs at t_k (u_P, u_N first), set each step
+    res: np.ndarray = None       # the controller's outputs at t_k (u_P, u_N first), written each step
     closed_loop: bool = True
+
+    def __post_init__(self):
+        if self.res is None:
+            self.res = np.zeros(len(self.controller_names))
 
 
 @dataclass
@@ -66,76 +74,112 @@ class Progress:
 PROFILE_KEYS = ("plant_fmi", "controller_round_trip", "recording", "checks_and_copies")
 
 
+def reply_into(ctrl, ex: Exchange, run_name: str):
+    """The controller's step as ``f(t, meas, out)`` writing its reply into ``out`` (``ex.res``).
+
+    The controller link takes ``out`` itself (no array per step); an in-process controller that
+    returns a fresh array has it copied into ``ex.res``, and one that returns the wrong number of
+    outputs stops the run (SimulationFault)."""
+    import inspect
+
+    step = ctrl.step
+    try:
+        takes_out = "out" in inspect.signature(step).parameters
+    except (TypeError, ValueError):
+        takes_out = False
+    if takes_out:
+        return step
+    n = len(ex.res)
+
+    def into(t, meas, out):
+        r = step(t, meas)
+        try:
+            out[:] = r
+        except ValueError:
+            raise SimulationFault(f"controller {run_name}: {len(r)} outputs at t={t:.6g} s, expected {n} "
+                                  f"({', '.join(ex.controller_names)})", component=run_name, time=t) from None
+        return out
+    return into
+
+
 def run_steps(plant, ctrl, ex: Exchange, st: Stages, t0: float, h: float, N: int, check_controller,
               take_meas, prog: Progress, pacer=None) -> None:
     """Step k = 0..N as documented above. Raises SimulationFault (or the controller's error) at the
-    step where something goes wrong; ``prog`` says how far it got."""
+    step where something goes wrong; ``prog`` says how far it got.
+
+    ``ctrl`` is a function ``(t, meas, out)`` that writes the controller's reply into ``out``
+    (:func:`reply_into`); ``check_controller`` is :func:`controller_check`'s pair (kernel, fault)."""
     perf = time.perf_counter
     prof = prog.prof
-    out_obs, meas_m, cmd_m, plant_m, ex_obs = (st.output_observers, st.measurement, st.command,
-                                               st.plant, st.exchange_observers)
-    read, write, step, ctrl_step = plant.read_outputs, plant.write_inputs, plant.do_step, ctrl.step
-    meas = ex.meas
+    out_obs = [o.apply for o in st.output_observers]
+    meas_m = [m.apply for m in st.measurement]
+    cmd_m = [m.apply for m in st.command]
+    plant_m = [m.apply for m in st.plant]
+    ex_obs = [o.apply for o in st.exchange_observers]
+    read, write, step = plant.read_outputs, plant.write_inputs, plant.do_step
+    accept, controller_fault = check_controller
+    meas, res, inputs = ex.meas, ex.res, ex.inputs
     p_plant = p_ctrl = p_obs = p_chk = p_wait = 0.0
-    loop0 = perf()
+    k = -1
+    loop0 = t_end = perf()
     try:
         for k in range(N + 1):
             t = t0 + k * h
-            ta = perf()
             read()
-            tb = perf()
-            for o in out_obs:
-                o.apply(k, t, ex)
+            ta = perf()
+            for f in out_obs:
+                f(k, t, ex)
             if take_meas is not None:
                 take_meas()
-            for m in meas_m:
-                m.apply(k, t, ex)
+            for f in meas_m:
+                f(k, t, ex)
             if pacer is not None:
                 tw = perf()
                 pacer.wait(k)
                 tw2 = perf()
                 p_wait += tw2 - tw
-                tb += tw2 - tw
+                ta += tw2 - tw
+            tb = perf()
+            ctrl(t, meas, res)
             tc = perf()
-            res = ctrl_step(t, meas)
-            td = perf()
             if pacer is not None:
-                pacer.sent(k, tc)
-            ex.res = res
-            check_controller(res, t)
-            for m in cmd_m:
-                m.apply(k, t, ex)
-            for m in plant_m:
-                m.apply(k, t, ex)
+                pacer.sent(k, tb)
+            i = accept(res, inputs)  # u_P, u_N into the inputs, unless a reply is NaN or inf
+            if i >= 0:
+                raise controller_fault(i, t, res)
+            for f in cmd_m:
+                f(k, t, ex)
+            for f in plant_m:
+                f(k, t, ex)
+            td = perf()
+            for f in ex_obs:
+                f(k, t, ex)
             te = perf()
             write()
-            tf = perf()
-            for o in ex_obs:
-                o.apply(k, t, ex)
-            tg = perf()
             if k < N:
                 step(t, h)
-            th = perf()
-            prog.steps_done = k + 1
-            p_plant += (tb - ta) + (tf - te) + (th - tg)
-            p_ctrl += td - tc
-            p_obs += tg - tf
-            p_chk += (tc - tb) + (te - td)
+            tf = perf()
+            p_plant += (ta - t_end) + (tf - te)
+            p_ctrl += tc - tb
+            p_obs += te - td
+            p_chk += (tb - ta) + (td - tc)
+            t_end = tf
         prog.completed = True
         prog.loop_time_s = perf() - loop0
     finally:
+        prog.steps_done = k + 1 if prog.completed else max(k, 0)
         prof += (p_plant, p_ctrl, p_obs, p_chk, p_wait)
 
 
 def controller_check(names: list[str], run_name: str):
-    """A function (res, t) that raises SimulationFault on NaN or inf in the controller's outputs."""
-    from ._kernels import first_not_finite
+    """(kernel, fault): ``kernel(res, inputs)`` copies u_P, u_N = res[0], res[1] into ``inputs`` and
+    returns -1, or returns the index of the first NaN or inf in ``res`` (inputs untouched);
+    ``fault(i, t, res)`` is the SimulationFault that names it."""
+    from ._kernels import accept_reply
 
-    first_not_finite(np.zeros(1))  # compiled (or loaded) now, not in the loop
+    accept_reply(np.zeros(2), np.zeros(2))  # compiled (or loaded) now, not in the loop
 
-    def check(res, t):
-        i = first_not_finite(res)
-        if i >= 0:
-            raise SimulationFault(f"controller {run_name}: output {names[i]} is {res[i]} at t={t:.6g} s",
-                                  component=run_name, time=t)
-    return check
+    def fault(i, t, res):
+        return SimulationFault(f"controller {run_name}: output {names[i]} is {res[i]} at t={t:.6g} s",
+                               component=run_name, time=t)
+    return accept_reply, fault

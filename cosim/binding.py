@@ -287,6 +287,12 @@ class PlantBinding:
         self._filt = {}
         self._order = order
         self._first = True
+        # the per-step path: where nothing is converted, the slave's own calls (one frame less)
+        if self._identity_out:
+            self.read_outputs = s.read_outputs
+        if self._identity_in:
+            self.write_inputs = s.write_inputs
+        self.do_step = s.do_step
 
     def read_outputs(self) -> np.ndarray:
         self.slave.read_outputs()
@@ -326,4 +332,6 @@ class PlantBinding:
         self.slave.do_step(t, h)
 
     def close(self) -> None:
+        for name in ("read_outputs", "write_inputs", "do_step"):
+            self.__dict__.pop(name, None)
         self.slave.close()

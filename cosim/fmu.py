@@ -178,7 +178,8 @@ class FMUSlave:
         self.vars = variables_by_name(self.md)
         self.log: deque[str] = deque(maxlen=20)
         self.last_call = ""
-        self.time = 0.0
+        self._clock = [0.0]  # the simulated time of the last doStep (see time)
+        self._v2 = self.fmi_version.startswith("2")
         self._fmu = None
         self._instantiated = False
         self._in_init = False
@@ -237,6 +238,7 @@ class FMUSlave:
         else:
             raise CosimError(f"{self.path}: FMI version {self.fmi_version} is not supported (2.0 or 3.0 only)")
         self._instantiated = True
+        self.do_step = self._stepper()
 
     def _log(self, status, category, message):
         try:
@@ -291,6 +293,7 @@ class FMUSlave:
         if self._fmu is None:
             return
         fmu, self._fmu = self._fmu, None
+        self.read_outputs = self.write_inputs = self.do_step = self._closed
         if self._instantiated:
             try:
                 fmu.terminate()
@@ -302,6 +305,22 @@ class FMUSlave:
                 pass
 
     # -- lean per-step path --------------------------------------------------------------------
+    # read_outputs, write_inputs and do_step are closures built once per instance (by
+    # resolve_outputs, resolve_inputs and instantiate): each is one ctypes call on buffers resolved
+    # beforehand and a status check, with no attribute lookup and no allocation per call. FMI 2.0
+    # functions are called through a prototype with void* arguments, so that the addresses go
+    # straight through (ctypes converts an int for a void* faster than a buffer for a typed
+    # pointer: ~0.45 instead of ~0.7 us a call). close() replaces them by functions that raise.
+
+    @property
+    def time(self) -> float:
+        """The simulated time of the last doStep (or of the start): named in fault messages."""
+        return self._clock[0]
+
+    @time.setter
+    def time(self, t: float) -> None:
+        self._clock[0] = t
+
     def resolve_outputs(self, names: list[str]) -> np.ndarray:
         """Resolve ``names`` once; return the array that :meth:`read_outputs` fills in place."""
         vrs = [self.vars[n].valueReference for n in names]
@@ -310,6 +329,8 @@ class FMUSlave:
         self._out_buf = (ctypes.c_double * len(vrs))()
         self.outputs = np.ctypeslib.as_array(self._out_buf)
         self._out_names = list(names)
+        self.read_outputs = self._transfer(self._raw_get, "fmi2GetReal" if self._v2 else "fmi3GetFloat64",
+                                           self._out_vr, self._out_buf, self.outputs)
         return self.outputs
 
     def resolve_inputs(self, names: list[str]) -> np.ndarray:
@@ -319,44 +340,76 @@ class FMUSlave:
         self._in_n = len(vrs)
         self._in_buf = (ctypes.c_double * len(vrs))()
         self.inputs = np.ctypeslib.as_array(self._in_buf)
+        self.write_inputs = self._transfer(self._raw_set, "fmi2SetReal" if self._v2 else "fmi3SetFloat64",
+                                           self._in_vr, self._in_buf, None)
         return self.inputs
 
     def read_outputs(self) -> np.ndarray:
-        comp = self._fmu.component
-        if self.fmi_version.startswith("2"):
-            st = self._raw_get(comp, self._out_vr, self._out_n, self._out_buf)
-        else:
-            st = self._raw_get(comp, self._out_vr, self._out_n, self._out_buf, self._out_n)
-        if st > 1:
-            raise self._fault("fmi2GetReal" if self.fmi_version.startswith("2") else "fmi3GetFloat64",
-                              f"status {_STATUS[st] if st < 6 else st}")
-        return self.outputs
+        """Fill :attr:`outputs` from the FMU (after :meth:`resolve_outputs`)."""
+        raise self._fault("read_outputs", "the outputs are not resolved (resolve_outputs first)")
 
     def write_inputs(self) -> None:
-        comp = self._fmu.component
-        if self.fmi_version.startswith("2"):
-            st = self._raw_set(comp, self._in_vr, self._in_n, self._in_buf)
-        else:
-            st = self._raw_set(comp, self._in_vr, self._in_n, self._in_buf, self._in_n)
-        if st > 1:
-            raise self._fault("fmi2SetReal" if self.fmi_version.startswith("2") else "fmi3SetFloat64",
-                              f"status {_STATUS[st] if st < 6 else st}")
+        """Send :attr:`inputs` to the FMU (after :meth:`resolve_inputs`)."""
+        raise self._fault("write_inputs", "the inputs are not resolved (resolve_inputs first)")
 
     def do_step(self, t: float, h: float) -> None:
-        self.time = t
-        if self.kind == "ModelExchange":
-            self._guard("integrate", lambda: self._me.advance(t, t + h))
-            return
-        comp = self._fmu.component
-        if self.fmi_version.startswith("2"):
-            st = self._raw_step(comp, t, h, 1)
-            call = "fmi2DoStep"
+        """One communication step from ``t`` to ``t + h`` (after :meth:`instantiate`)."""
+        raise self._fault("doStep", "the FMU is not instantiated")
+
+    def _transfer(self, raw, call: str, vr, buf, result):
+        """A getter (``result``: the array it returns) or setter of the values in ``buf``."""
+        comp, n, fault = self._fmu.component, len(vr), self._status_fault
+        if self._v2:
+            fn = ctypes.cast(raw, _VOIDP4)
+            p_vr, p_buf = ctypes.addressof(vr), ctypes.addressof(buf)
+
+            def transfer():
+                st = fn(comp, p_vr, n, p_buf)
+                if st > 1:
+                    raise fault(call, st)
+                return result
         else:
-            st = self._raw_step(comp, t, h, True, ctypes.byref(self._ev), ctypes.byref(self._term),
-                                ctypes.byref(self._early), ctypes.byref(self._last_t))
-            call = "fmi3DoStep"
-        if st > 1:
-            raise self._fault(call, f"status {_STATUS[st] if st < 6 else st}")
+            def transfer():
+                st = raw(comp, vr, n, buf, n)
+                if st > 1:
+                    raise fault(call, st)
+                return result
+        return transfer
+
+    def _stepper(self):
+        comp, clock, fault = self._fmu.component, self._clock, self._status_fault
+        if self.kind == "ModelExchange":  # integrated here (MEIntegrator, set by initialize)
+            def do_step(t, h):
+                clock[0] = t
+                self._guard("integrate", lambda: self._me.advance(t, t + h))
+            return do_step
+        if self._v2:
+            fn = self._raw_step
+
+            def do_step(t, h):
+                clock[0] = t
+                st = fn(comp, t, h, 1)
+                if st > 1:
+                    raise fault("fmi2DoStep", st)
+            return do_step
+        fn, flags = self._raw_step, [ctypes.byref(x) for x in (self._ev, self._term, self._early, self._last_t)]
+        ev, term, early, last = flags
+
+        def do_step(t, h):
+            clock[0] = t
+            st = fn(comp, t, h, True, ev, term, early, last)
+            if st > 1:
+                raise fault("fmi3DoStep", st)
+        return do_step
+
+    def _status_fault(self, call: str, st: int) -> SimulationFault:
+        return self._fault(call, f"status {_STATUS[st] if 0 <= st < 6 else st}")
+
+    def _closed(self, *args):
+        raise self._fault(self.last_call or "call", "the FMU instance is closed")
+
+
+_VOIDP4 = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
 
 
 CAPABILITIES = ("needsExecutionTool", "canBeInstantiatedOnlyOncePerProcess",

@@ -24,7 +24,7 @@ import numpy as np
 
 from controller.link import ControllerError
 
-from .algorithm import PROFILE_KEYS, Exchange, Progress, Stages, controller_check, run_steps
+from .algorithm import PROFILE_KEYS, Exchange, Progress, Stages, controller_check, reply_into, run_steps
 from .errors import CosimError, SimulationFault
 from .manipulators import Delay, Events, plan_events
 from .pacing import Pacer, lateness_figure
@@ -201,9 +201,9 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         for stale in ("timeseries.csv", "metrics.json", "timeseries.mat"):
             (out_dir / stale).unlink(missing_ok=True)
         rec = Recorder(out_dir / "timeseries.csv", ex.output_names, ex.controller_names, t0, h, N,
-                       sc.record.every, reference=lambda t: traj.eval(t)[0],
+                       sc.record.every, ex, reference=lambda t: traj.eval(t)[0],
                        measured=MEASUREMENTS if meas_m else None)
-        cmd_m = [Delay(sc.controller_delay_steps)]
+        cmd_m = [Delay(sc.controller_delay_steps)] if sc.controller_delay_steps else []
         if any(p.stage == "command" for p in planned):
             cmd_m.append(Events("command", planned))
         plant_m = [Events("plant", planned, slave)] if any(p.stage == "plant" for p in planned) else []
@@ -219,8 +219,8 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         write_json_atomic(out_dir / "manifest.json", sanitize(manifest))
         manifest["setup_time_s"] = time.perf_counter() - wall0
         try:
-            run_steps(plant, ctrl, ex, stages, t0, h, N, controller_check(ex.controller_names, run_name),
-                      take_meas, prog, pacer)
+            run_steps(plant, reply_into(ctrl, ex, run_name), ex, stages, t0, h, N,
+                      controller_check(ex.controller_names, run_name), take_meas, prog, pacer)
         finally:
             rec.write_s_in_loop = rec.write_s
         manifest["complete"] = True

@@ -31,15 +31,16 @@ class RangeCheck:
         from ._kernels import first_outside
 
         self.names = list(names)
-        self.lo = np.array([PHYSICAL_RANGE.get(n, (-math.inf, math.inf))[0] for n in names])
-        self.hi = np.array([PHYSICAL_RANGE.get(n, (-math.inf, math.inf))[1] for n in names])
-        self._first = first_outside
-        first_outside(self.lo, self.lo, self.hi)  # compiled (or loaded) now, not in the loop
+        self.bounds = np.array([[PHYSICAL_RANGE.get(n, (-math.inf, math.inf))[j] for n in names] for j in (0, 1)])
+        self.lo, self.hi = self.bounds
+        first_outside(self.lo, self.bounds)  # compiled (or loaded) now, not in the loop
+        bounds, fault = self.bounds, self.fault
 
-    def apply(self, k, t, ex):
-        i = self._first(ex.outputs, self.lo, self.hi)
-        if i >= 0:
-            raise self.fault(i, float(ex.outputs[i]), t)
+        def apply(k, t, ex):  # one compiled call per step, nothing looked up
+            i = first_outside(ex.outputs, bounds)
+            if i >= 0:
+                raise fault(i, float(ex.outputs[i]), t)
+        self.apply = apply
 
     def fault(self, i: int, v: float, t: float) -> SimulationFault:
         n, a, b = self.names[i], self.lo[i], self.hi[i]

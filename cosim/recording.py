@@ -1,7 +1,7 @@
 """Recording a run: the time series (an exchange observer) and the run manifest.
 
-:class:`Recorder` copies each recorded sample into preallocated arrays (three array copies per
-step, nothing allocated, nothing formatted). ``timeseries.csv`` is written in blocks of ``CHUNK``
+:class:`Recorder` copies each recorded sample into preallocated arrays (three row copies per
+step, ~0.5 us: nothing allocated, nothing formatted, nothing looked up). ``timeseries.csv`` is written in blocks of ``CHUNK``
 rows as they fill, and the rest at :meth:`Recorder.close`, which runs on every path (success,
 fault, Ctrl-C), so an incomplete run keeps every sample it had. Values are printed with 17
 significant digits: a float64 read back is the same bit pattern, and two runs of the same scenario
@@ -25,7 +25,8 @@ CHUNK = 65536  # rows per block of the time series, written to the CSV when full
 
 class Recorder:
     """Exchange observer: records (t_k, y_d, e, outputs at t_k, input on [t_k, t_k+1), controller
-    signals at t_k) at every ``every``-th step and the last one (docs/master.md, step 4).
+    signals at t_k) at every ``every``-th step and the last one (docs/master.md, step 4), from the
+    buffers of the run's :class:`cosim.algorithm.Exchange` ``exchange``.
 
     Columns: ``time, y_d, e, <output_names>, u_P, u_N, <controller signals but u_P, u_N>`` (a
     controller signal named like an output gets the prefix ``ctrl_``). ``y_d`` is the controller's
@@ -34,7 +35,7 @@ class Recorder:
     of the recorded rows, evaluated at the end)."""
 
     def __init__(self, path: Path, output_names: list[str], controller_names: list[str], t0: float,
-                 h: float, N: int, every: int, reference=None, measured: list[str] | None = None):
+                 h: float, N: int, every: int, exchange, reference=None, measured: list[str] | None = None):
         self.path = Path(path)
         self.out_names, self.ctrl_names = list(output_names), list(controller_names)
         self.t0, self.h, self.N, self.every = t0, h, N, every
@@ -52,32 +53,45 @@ class Recorder:
         self.U = np.empty((cap, 2))
         self.R = np.empty((cap, len(self.ctrl_names)))
         self.M = np.empty((cap, len(self.measured)))
-        self.cap, self.n, self.rows_written = cap, 0, 0
+        self.cap, self._n, self.rows_written = cap, [0], 0
         self.write_s = 0.0  # seconds spent writing blocks to the CSV
         self.write_s_in_loop = 0.0  # of which while the loop ran (set by the master)
         self.blocks: list[np.ndarray] = []
         self._f = open(self.path, "w", newline="")
         self._f.write(",".join(self.columns) + "\n")
         self._f.flush()
-        self.apply = self._recorder()
+        self.apply = self._recorder(exchange)
 
-    def _recorder(self):
-        Y, U, R, M, cap, every, N = self.Y, self.U, self.R, self.M, self.cap, self.every, self.N
-        rec = self
+    @property
+    def n(self) -> int:
+        """Rows in the current block (not yet written)."""
+        return self._n[0]
+
+    @n.setter
+    def n(self, value: int) -> None:
+        self._n[0] = value
+
+    def _recorder(self, ex):
+        """``apply(k, t, ex)``, copying from the buffers of the run's Exchange ``ex`` (they stay put
+        for the whole run), bound once."""
+        Y, U, R, M, cap, every, N, cell, flush = (self.Y, self.U, self.R, self.M, self.cap, self.every,
+                                                  self.N, self._n, self.flush)
+        outputs, inputs, res, meas = ex.outputs, ex.inputs, ex.res, ex.meas
         has_m = bool(self.measured)
-        def apply(k, t, ex):
-            if every != 1 and k % every and k != N:
+
+        def apply(k, t, _ex):
+            if k % every and k != N:
                 return
-            j = rec.n
+            j = cell[0]
             if j == cap:
-                rec.flush()
+                flush()
                 j = 0
-            Y[j] = ex.outputs
-            U[j] = ex.inputs
-            R[j] = ex.res
+            Y[j] = outputs
+            U[j] = inputs
+            R[j] = res
             if has_m:
-                M[j] = ex.meas
-            rec.n = j + 1
+                M[j] = meas
+            cell[0] = j + 1
         return apply
 
     @property
