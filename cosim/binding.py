@@ -118,11 +118,12 @@ class PlantBinding:
     """Canonical, SI view of a plant FMU: ``outputs`` (names ``output_names``) and ``inputs`` (u_P, u_N)."""
 
     def __init__(self, sc, path: Path, needs: list[str], extra: list[str] | None = None,
-                 plan_only: bool = False):
+                 plan_only: bool = False, slave: FMUSlave | None = None):
         p = sc.plant
         self.source = getattr(sc, "_source", "scenario")
         self.notes: list[str] = []
-        probe = FMUSlave(path, label="plant", kind=p.kind, rtol=p.rtol)  # reads XML; loads no binary
+        # reads XML, loads no binary; or an instance of the same FMU kept from an earlier run (reset)
+        probe = slave or FMUSlave(path, label="plant", kind=p.kind, rtol=p.rtol)
         isolation = p.isolation
         if isolation == "none" and once_per_process(probe.md, probe.kind) and not plan_only:
             isolation = "process"
@@ -263,7 +264,8 @@ class PlantBinding:
     # -- running ---------------------------------------------------------------------------------
     def start(self, t0: float, t_stop: float, h: float) -> None:
         s = self.slave
-        s.instantiate()
+        if not getattr(s, "instantiated", False):  # else an instance kept from an earlier run, reset
+            s.instantiate()
         s.set_parameters(self.parameters)
         s.initialize(t0, t_stop)
         raw = s.resolve_outputs([d[1] for d in self.direct])
@@ -331,7 +333,11 @@ class PlantBinding:
     def do_step(self, t: float, h: float) -> None:
         self.slave.do_step(t, h)
 
-    def close(self) -> None:
+    def detach(self):
+        """Stop using the slave (the binding's per-step calls go) and return it, still instantiated."""
         for name in ("read_outputs", "write_inputs", "do_step"):
             self.__dict__.pop(name, None)
-        self.slave.close()
+        return self.slave
+
+    def close(self) -> None:
+        self.detach().close()

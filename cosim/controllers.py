@@ -116,8 +116,20 @@ def design(sc, spec) -> dict:
     return d.as_dict()
 
 
+def link_transport(spec) -> str:
+    """The transport of a controller the master starts: ``spec.transport``, with "auto" resolved to
+    shm where this machine supports it (Linux x86-64 with memfd), else unix. Shared memory is the
+    faster link (round trip ~5 against ~16 us, docs/controller.md 7.1) and gives the same numbers
+    bit for bit (tests/test_link_transports.py)."""
+    if spec.transport != "auto":
+        return spec.transport
+    from controller.shm import unsupported_reason
+
+    return "unix" if unsupported_reason() else "shm"
+
+
 def start_controller(sc, spec):
-    """The controller's link: a process started here (spec.transport), or, with spec.remote, a
+    """The controller's link: a process started here (link_transport(spec)), or, with spec.remote, a
     connection to a server already running there, authenticated with spec.key_file's key and given
     the resolved law (controller.law) so that it needs no design code of its own."""
     from controller.link import ControllerError, ControllerLink
@@ -125,7 +137,7 @@ def start_controller(sc, spec):
     cfg = controller_config(sc, spec)
     try:
         if spec.remote is None:
-            return ControllerLink.start(cfg, transport=spec.transport, timeout_s=spec.timeout_s)
+            return ControllerLink.start(cfg, transport=link_transport(spec), timeout_s=spec.timeout_s)
         from controller.keys import KeyFileError, read_key_file
         from controller.law import resolved_law
 

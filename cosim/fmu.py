@@ -240,6 +240,20 @@ class FMUSlave:
         self._instantiated = True
         self.do_step = self._stepper()
 
+    @property
+    def instantiated(self) -> bool:
+        return self._fmu is not None and self._instantiated
+
+    def reset(self) -> None:
+        """Terminate the run and fmi2Reset (fmi3Reset): the instance is as after instantiate, its
+        variables at their start values, ready for the next run's parameters and initialisation.
+        Raises SimulationFault if the FMU refuses; the caller then closes it."""
+        self._guard("fmi2Terminate" if self._v2 else "fmi3Terminate", self._fmu.terminate)
+        self._guard("fmi2Reset" if self._v2 else "fmi3Reset", self._fmu.reset)
+        self.log.clear()
+        self.last_call = "reset"
+        self.time = 0.0
+
     def _log(self, status, category, message):
         try:
             text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)

@@ -105,11 +105,63 @@ def check_events(sc) -> None:
         binding.close()
 
 
-def open_plant(sc, needs: list[str]):
-    """Load the plant FMU and check its mapping offers what the run needs (all problems at once)."""
+def open_plant(sc, needs: list[str], plants: "PlantPool | None" = None):
+    """Load the plant FMU and check its mapping offers what the run needs (all problems at once);
+    with ``plants``, an instance of the same FMU that an earlier run left there (reset) is used."""
     from .binding import PlantBinding
 
-    return PlantBinding(sc, plant_fmu_path(sc), needs, extra=sc.record.extra_outputs)
+    path = plant_fmu_path(sc)
+    slave = plants.take(sc, path) if plants is not None else None
+    try:
+        return PlantBinding(sc, path, needs, extra=sc.record.extra_outputs, slave=slave)
+    except BaseException:
+        if slave is not None:
+            slave.close()
+        raise
+
+
+class PlantPool:
+    """Plant FMU instances kept between the runs of one process (a sweep worker), one per FMU.
+
+    A run hands its instance back (:meth:`give`): it is terminated and reset (fmi2Reset), and the
+    next run of the same FMU takes it (:meth:`take`) instead of loading, instantiating and freeing
+    one of its own (~3-7 ms a run). Only the built-in plant is kept: its wrapper implements
+    fmi2Reset fully (every variable back to its start value, the physics' state dropped), which
+    tests/test_sweep.py checks bit for bit; a vendor FMU's reset is not trusted. An instance whose
+    run ended on a fault, or whose reset fails, is freed."""
+
+    def __init__(self):
+        self._free: dict = {}
+
+    @staticmethod
+    def _key(sc, path: Path):
+        p = sc.plant
+        if p.fmu != "builtin" or p.isolation != "none" or p.kind not in ("auto", "CoSimulation"):
+            return None
+        st = path.stat()
+        return (str(path.resolve()), st.st_size, st.st_mtime_ns)
+
+    def take(self, sc, path: Path):
+        key = self._key(sc, path)
+        return self._free.pop(key, None) if key is not None else None
+
+    def give(self, sc, path: Path, slave) -> bool:
+        """Keep ``slave`` for the next run (True), or free it (False)."""
+        key = self._key(sc, path)
+        if key is None or key in self._free or not getattr(slave, "instantiated", False):
+            slave.close()
+            return False
+        try:
+            slave.reset()
+        except SimulationFault:
+            slave.close()
+            return False
+        self._free[key] = slave
+        return True
+
+    def close(self) -> None:
+        while self._free:
+            self._free.popitem()[1].close()
 
 
 # -- the run ---------------------------------------------------------------------------------------
@@ -137,21 +189,23 @@ def plant_y0(sc) -> float:
 
 
 def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: bool = True,
-            background: "Background | None" = None) -> RunResult:
+            background: "Background | None" = None, plants: PlantPool | None = None) -> RunResult:
     """Run the scenario ``sc`` with one controller; write results under out_root/<scenario>/<run>.
 
     Sets up the plant, the controller, the observers and the manipulators, runs the stepping
     algorithm (cosim/algorithm.py), then writes the manifest, the metrics and the figures, on every
     path: a run stopped by a fault or Ctrl-C keeps what it recorded, marked incomplete.
 
-    With ``background`` (a :class:`Background`), closing the controller (waiting for its process to
+    With ``plants`` (a :class:`PlantPool`), the plant instance comes from there when it holds one of
+    this FMU, and goes back there (reset) after a run that ended well. With ``background`` (a :class:`Background`), closing the controller (waiting for its process to
     leave) and drawing the figures are handed to it, and are done once ``background.wait()``
     returns; without, they are done before this returns."""
     from controller.trajectory import trajectory_from_spec
 
     traj = trajectory_from_spec(sc.reference)
     closed_loop = run_name != (sc.open_loop.name if sc.open_loop else None)
-    plant = open_plant(sc, MEASUREMENTS if closed_loop else [])
+    plant = open_plant(sc, MEASUREMENTS if closed_loop else [], plants)
+    reused = getattr(plant.slave, "instantiated", False)
     try:
         planned = plan_events(sc, plant)  # every event checked before anything is written
     except BaseException:
@@ -176,6 +230,7 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         "fmu": {"path": str(slave.path), "sha256": slave.sha256, "guid": slave.guid,
                 "fmi_version": slave.fmi_version, "model_name": slave.md.modelName,
                 "kind": getattr(slave, "kind", "CoSimulation"), "isolation": sc.plant.isolation,
+                "instance": "kept from the previous run, reset (fmi2Reset)" if reused else "new",
                 "worker_pid": getattr(slave, "pid", None),
                 "capabilities": getattr(plant, "capabilities", None), "notes": list(getattr(plant, "notes", []))},
         "step_size_s": h, "start_time_s": t0, "stop_time_s": t_stop,
@@ -191,6 +246,7 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         plant.start(t0, t_stop, h)
         ctrl = make_controller()
         manifest["controller_pid"] = ctrl.pid
+        manifest["controller_link"] = getattr(ctrl, "transport", "in-process")  # "shm" or "socket"
         manifest["events"] = [p.manifest(t0, h, sc.events[p.index]) for p in planned]
         if sensors_active(sc.sensors):
             manifest["sensors"] = sc.sensors.model_dump(mode="json")
@@ -242,7 +298,10 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
                 background.close(ctrl)
             else:
                 _close_quietly(ctrl)
-        plant.close()
+        if plants is not None and manifest["complete"]:
+            plants.give(sc, slave.path, plant.detach())
+        else:
+            plant.close()
         if rec is not None:
             rec.close()
     manifest["wall_time_s"] = time.perf_counter() - wall0

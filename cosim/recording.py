@@ -10,6 +10,7 @@ give byte-identical files. Metrics and the .mat file are made from the arrays in
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -129,7 +130,9 @@ class Recorder:
         t = time.perf_counter()
         if self.n:
             block = self._block()
-            np.savetxt(self._f, block, fmt="%.17g", delimiter=",")
+            # one formatting call for the block (np.savetxt's bytes, formatted per row, ~15 % slower)
+            n, m = block.shape
+            self._f.write(("\n".join([",".join(["%.17g"] * m)] * n) + "\n") % tuple(block.ravel().tolist()))
             self.blocks.append(block)
             self.rows_written += self.n
             self.n = 0
@@ -223,7 +226,10 @@ def sanitize(obj):
     return obj
 
 
-def versions() -> dict[str, str]:
+@functools.lru_cache(maxsize=1)
+def _versions() -> tuple:
+    """Looked up once per process (importlib.metadata reads each package's METADATA file: ~17 ms
+    for these seven, per run in a sweep before it was kept)."""
     from importlib import metadata
 
     out = {"python": sys.version.split()[0], "platform": platform.platform()}
@@ -232,7 +238,12 @@ def versions() -> dict[str, str]:
             out[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
             out[pkg] = "not installed"
-    return out
+    return tuple(out.items())
+
+
+def versions() -> dict[str, str]:
+    """Python, platform and the versions of the packages a run depends on."""
+    return dict(_versions())
 
 
 def utc_now() -> str:

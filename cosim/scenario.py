@@ -335,9 +335,10 @@ class ControllerSpec(_Strict):
     fmu: ControllerFMUSettings | None = Field(None, description="a controller FMU (docs/vendor-fmus.md)")
     criteria: dict[MetricName, Criterion] = Field(default_factory=dict,  # type: ignore[valid-type]
                                                   description="acceptance bounds on metrics")
-    transport: Literal["unix", "tcp", "shm"] = Field(
-        "unix", description="how the master talks to the controller process it starts: a Unix socket, "
-                            "loopback TCP, or shm (the per-step frames in shared memory; Linux x86-64)")
+    transport: Literal["auto", "unix", "tcp", "shm"] = Field(
+        "auto", description="how the master talks to the controller process it starts: a Unix socket, "
+                            "loopback TCP, or shm (the per-step frames in shared memory; Linux x86-64); "
+                            "auto: shm where this machine has it, else unix (the same numbers either way)")
     timeout_s: float = Field(5.0, gt=0, le=600, description="per-step reply timeout of the controller process")
     remote: str | None = Field(
         None, description="connect to a controller server already running at tcp://HOST:PORT (or unix:/path) "

@@ -387,6 +387,7 @@ def execute_task(task: dict) -> dict:
     _BUSY = True
     try:
         from .api import _factory
+        from .controllers import link_transport
         from .master import run_one
 
         sc = parse_scenario(task["data"], task["source"], None, base_dir=Path(task["base_dir"]))
@@ -394,13 +395,13 @@ def execute_task(task: dict) -> dict:
         sc._source = task["source"]  # type: ignore[attr-defined]
         sc._sha256 = task["key"]  # type: ignore[attr-defined]
         spec = next(c for c in sc.controllers if c.name == task["controller"])
-        if task.get("reuse_controller", True) and spec.kind in ("ism", "cf") and spec.transport == "unix" \
-                and spec.remote is None:
+        if task.get("reuse_controller", True) and spec.kind in ("ism", "cf") and spec.remote is None \
+                and link_transport(spec) != "tcp":
             spin = float(task.get("spin_us", 0.0))
             factory = lambda: _controller_server(spin).connect(sc, spec)  # noqa: E731
         else:
             factory = _factory(sc, task["controller"])
-        res = run_one(sc, task["controller"], factory, runs_dir, progress=False)
+        res = run_one(sc, task["controller"], factory, runs_dir, progress=False, plants=_plant_pool())
         out["status"] = "ok"
         out["fmu_sha256"] = _manifest_fmu_sha(res.directory)
         out["metrics"] = res.metrics
@@ -429,7 +430,8 @@ class ControllerServer:
     --forever`` on a private Unix socket. Each run connects with ControllerLink.connect and sends
     its own configuration (HELLO), so the controller still runs in its own OS process, freshly
     configured, but the interpreter start and imports are paid once per worker instead of once per
-    run. A server that died (a controller crash ends it) is started again on the next run."""
+    run. Runs whose controller asks for transport shm get a shared-memory mailbox on the same
+    connection. A server that died (a controller crash ends it) is started again on the next run."""
 
     def __init__(self, spin_us: float = 0.0):
         self.spin_us = spin_us
@@ -457,6 +459,8 @@ class ControllerServer:
         with open(os.path.join(self.tmpdir, "stderr.log"), "wb") as log:
             self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, stdin=subprocess.DEVNULL,
                                          env=env)
+        if _SERVER_CPU is not None:  # a pinned local worker (LocalExecutor): its server's CPU
+            os.sched_setaffinity(self.proc.pid, {_SERVER_CPU})
         line, deadline, fd = b"", time.monotonic() + timeout_s, self.proc.stdout.fileno()
         while not line.endswith(b"\n"):
             left = deadline - time.monotonic()
@@ -477,13 +481,14 @@ class ControllerServer:
     def connect(self, sc, spec):
         from controller.link import ControllerError, ControllerLink
 
-        from .controllers import controller_config
+        from .controllers import controller_config, link_transport
 
         cfg = controller_config(sc, spec)
         for attempt in (0, 1):
             address = self.ensure()
             try:
-                return ControllerLink.connect(address, cfg, timeout_s=spec.timeout_s, spin_us=self.spin_us)
+                return ControllerLink.connect(address, cfg, timeout_s=spec.timeout_s, spin_us=self.spin_us,
+                                              shm=link_transport(spec) == "shm")
             except ControllerError as e:
                 if attempt or (self.proc is not None and self.proc.poll() is None):
                     raise CosimError(str(e)) from None
@@ -506,6 +511,22 @@ class ControllerServer:
 
 
 _SERVERS: dict = {}
+_PLANTS: dict = {}
+_SERVER_CPU = None  # in a pinned local worker: the CPU of its controller server
+
+
+def _plant_pool():
+    """This process's (and thread's) PlantPool: the plant instance kept from run to run."""
+    import atexit
+    import threading
+
+    from .master import PlantPool
+
+    key = (os.getpid(), threading.get_ident())
+    if key not in _PLANTS:
+        _PLANTS[key] = pool = PlantPool()
+        atexit.register(pool.close)
+    return _PLANTS[key]
 
 
 def _controller_server(spin_us: float = 0.0) -> ControllerServer:
@@ -522,8 +543,9 @@ def _controller_server(spin_us: float = 0.0) -> ControllerServer:
 def link_spin_us(workers: int, executor_kind: str) -> float:
     """Busy-poll time of the controller link. Spinning halves the round trip when every process has
     a core of its own, but a run is two processes (master and controller): with more than
-    cpu_count / 2 local workers, or on Dask (cores unknown), spinning processes would steal each
-    other's cores, so the link blocks instead."""
+    cpu_count / 2 local workers (pinned, each with its controller, to one CPU: LocalExecutor), or
+    on Dask (cores unknown), spinning processes would steal each other's cores, so the link
+    blocks instead."""
     from controller.link import DEFAULT_SPIN_US
 
     if executor_kind == "local" and 2 * workers <= (os.cpu_count() or 1):
@@ -583,9 +605,23 @@ class WorkerDied(CosimError):
     """The worker process running a task died (a crash, or killed): only that task fails."""
 
 
-def _worker_main(conn, initializer) -> None:  # pragma: no cover - runs in workers
+def _worker_main(conn, initializer, cpus=None) -> None:  # pragma: no cover - runs in workers
     """A local worker: run ``(fn, arg)`` requests from ``conn`` one at a time and send back
-    ``("ok", result)`` or ``("error", exception)``; leave on ``None`` or when the parent is gone."""
+    ``("ok", result)`` or ``("error", exception)``; leave on ``None`` or when the parent is gone.
+    ``cpus``: (this worker's CPU, its controller server's CPU), or None (not pinned)."""
+    global _SERVER_CPU
+    if cpus is not None:
+        os.sched_setaffinity(0, {cpus[0]})
+        _SERVER_CPU = cpus[1]
+    try:
+        _serve_tasks(conn, initializer)
+    finally:  # a worker process ends without atexit handlers: free the kept plant instances here
+        for (pid, _), pool in list(_PLANTS.items()):
+            if pid == os.getpid():
+                pool.close()
+
+
+def _serve_tasks(conn, initializer) -> None:  # pragma: no cover - runs in workers
     global _INTERRUPTED
     if initializer is not None:
         initializer()
@@ -611,13 +647,14 @@ def _worker_main(conn, initializer) -> None:  # pragma: no cover - runs in worke
 
 
 class _Worker:
-    def __init__(self, ctx, initializer):
+    def __init__(self, ctx, initializer, cpus=None):
         parent, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_worker_main, args=(child, initializer), daemon=True)
+        self.proc = ctx.Process(target=_worker_main, args=(child, initializer, cpus), daemon=True)
         self.proc.start()
         child.close()
         self.conn = parent
         self.future = None      # the task it is running, if any
+        self.cpus = cpus        # (its CPU, its controller server's CPU) when pinned
         self.done = 0           # tasks finished
         self.interrupted = False
 
@@ -647,14 +684,23 @@ class LocalExecutor:
       queued (CPython gh-115634, Python 3.11 to 3.15 betas): a 1,000-run sweep stopped at run 200
       and hung.
 
-    Workers are long-lived, so imports, numba code and the controller server stay warm. One
-    manager thread in the parent hands each idle worker one task at a time; futures are ordinary
-    ``concurrent.futures.Future`` objects.
+    Workers are long-lived, so imports, numba code, the plant instance (reset between runs) and
+    the controller server stay warm. One manager thread in the parent hands each idle worker one
+    task at a time; futures are ordinary ``concurrent.futures.Future`` objects.
+
+    With ``pin`` (default: when there are at least as many CPUs as workers, and 2 or more), each
+    worker and the controller server it starts are pinned: one worker to a CPU and its server to
+    another (both busy-poll, as an idle machine places them); several workers each with its server
+    on one CPU of its own. A run is two processes in lockstep that hand the CPU to each other every
+    step: on one core a hand-over is a local switch, while across cores with every core busy each
+    step waits for a cross-core wake-up (a run of nominal took 240 ms unpinned, 124 ms pinned on
+    the 2-core VM; docs/sweeps.md, "Speed").
     """
 
     kind = "local"
 
-    def __init__(self, workers: int, recycle: int | None = DEFAULT_RECYCLE, initializer=_warm_worker):
+    def __init__(self, workers: int, recycle: int | None = DEFAULT_RECYCLE, initializer=_warm_worker,
+                 pin: bool | None = None):
         import multiprocessing as mp
         import threading
         from collections import deque
@@ -662,6 +708,9 @@ class LocalExecutor:
         if recycle is not None and recycle < 0:
             raise ValueError("recycle must be >= 0 tasks per worker (0 or None: never)")
         self.workers = workers
+        cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+        self.pin = (len(cpus) >= max(2, workers)) if pin is None else (bool(pin) and len(cpus) >= max(2, workers))
+        self._cpus = cpus
         self.recycle = recycle or None
         self._initializer = initializer
         self._ctx = mp.get_context("forkserver")
@@ -813,7 +862,7 @@ class LocalExecutor:
                 f.set_exception(e)
                 continue
             if idle is None:
-                idle = _Worker(self._ctx, self._initializer)
+                idle = _Worker(self._ctx, self._initializer, self._layout())
                 self.started += 1
                 self._pool.append(idle)
             idle.future = f
@@ -821,6 +870,18 @@ class LocalExecutor:
                 idle.conn.send_bytes(request)
             except OSError:
                 pass  # the worker is already dead: its sentinel reports it
+
+    def _layout(self):
+        """(CPU of a new worker, CPU of its controller server), or None unpinned: one worker gets
+        two CPUs (master and controller each its own, both busy-polling), several workers one CPU
+        each with their controllers (the first CPU no live worker holds: a replacement takes its
+        predecessor's)."""
+        if not self.pin:
+            return None
+        if self.workers == 1:
+            return self._cpus[0], self._cpus[1]
+        cpu = next(c for c in self._cpus if c not in {w.cpus[0] for w in self._pool if w.cpus})
+        return cpu, cpu
 
     def _collect(self, w: _Worker) -> None:
         """Read a finished task's reply; recycle the worker when it has done its share."""

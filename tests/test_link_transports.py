@@ -35,7 +35,7 @@ def assert_same_bits(a: dict, b: dict, what: str):
 
 @pytest.fixture(scope="module")
 def unix_run(tmp_path_factory):
-    return run(tmp_path_factory.mktemp("unix"))
+    return run(tmp_path_factory.mktemp("unix"), "controllers.ISM.transport=unix", "controllers.CF.transport=unix")
 
 
 @pytest.mark.parametrize("transport", ["tcp", "shm"])
