@@ -22,11 +22,13 @@ def run_scenario(sc: Scenario, controller: str | None = None, out: str | Path = 
                  progress: bool = True) -> list[RunResult]:
     """Run every controller of ``sc`` (or only ``controller``); one RunResult each.
 
-    The controller processes are started together, in the background, while the plant loads, so
-    their start-up costs overlap; the figures are drawn by a helper process that imports matplotlib
-    meanwhile (cosim/render.py), each run's while the next one runs. A run that stops on a fault
-    does not stop the others: when every run is done (figures included), the first fault is raised
-    again, with ``.results`` holding all the results."""
+    The helper processes start in the background while the plant loads, one after the other in
+    the order they are needed: the controllers in the order of their runs, then the process that
+    draws the figures (cosim/render.py; each run's figures while the next run goes on). One at a
+    time, their start-ups (interpreter, imports, the controller design) take the master's second
+    core and leave it its own (docs/master.md, "Start-up"). A run that stops on a fault does not
+    stop the others: when every run is done (figures included), the first fault is raised again,
+    with ``.results`` holding all the results."""
     from concurrent.futures import ThreadPoolExecutor
 
     from .errors import SimulationFault
@@ -40,9 +42,9 @@ def run_scenario(sc: Scenario, controller: str | None = None, out: str | Path = 
     factories = {n: _factory(sc, n) for n in names}  # every input checked before anything starts
     spawned = [n for n in names if _spawns_process(sc, n)]
     results, faults, used = [], [], set()
-    background = Background(figures=sc.record.plots)
-    pool = ThreadPoolExecutor(max_workers=max(1, len(spawned)), thread_name_prefix="controller-start")
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="helpers-start")
     futures = {n: pool.submit(factories[n]) for n in spawned}
+    background = Background(figures=sc.record.plots, launch=pool.submit)
     try:
         for name in names:
             fut = futures.get(name)

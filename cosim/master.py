@@ -387,13 +387,17 @@ def _close_quietly(ctrl) -> None:
 class Background:
     """What a run hands off so that the next run can start at once: closing its controller (BYE
     sent at once; the wait for the process to leave, 50-100 ms, in a thread) and, with
-    ``figures=True``, drawing its figures in a :class:`cosim.render.FigureWorker`, started here so
-    that it imports matplotlib while the plant loads. :meth:`wait` returns when all of it is done."""
+    ``figures=True``, drawing its figures in a :class:`cosim.render.FigureWorker`, which imports
+    matplotlib while the plant loads. :meth:`wait` returns when all of it is done."""
 
-    def __init__(self, figures: bool = False):
+    def __init__(self, figures: bool = False, launch=None):
+        """``launch``: a function that runs a callable in the background (an executor's submit),
+        which starts the figure process; without, it starts here."""
         from .render import FigureWorker
 
-        self.figures = FigureWorker() if figures else None
+        self.figures = FigureWorker(launch=launch is None) if figures else None
+        if self.figures is not None and launch is not None:
+            launch(self.figures.launch)
         self._threads: list = []
 
     def close(self, ctrl) -> None:

@@ -16,6 +16,27 @@ _COLORS = ["tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:
 
 _MARKS: list[float] = []  # event times drawn on the figures run_figures makes (see mark_events)
 
+# Blank two-panel figures made ahead of time (prepare_figures): the figure process (cosim/render.py)
+# makes them once, and each child it forks to draw a run takes its own copies, so that the axes
+# and their ticks (a quarter of a figure's cost) are not built again for every run. Taking one
+# gives the figure plt.subplots would make there and then: the same PNG bytes.
+_STOCK: list = []
+
+
+def prepare_figures(n: int = 3) -> None:
+    """Make ``n`` blank two-panel figures for the next :func:`_two_panels` calls."""
+    while len(_STOCK) < n:
+        _STOCK.append(_new_two_panels())
+
+
+def _new_two_panels():
+    return plt.subplots(2, 1, figsize=(7.5, 6), sharex=True, gridspec_kw=_GRID)
+
+
+def _two_panels():
+    """(fig, (upper axes, lower axes)) of the paper-style figures."""
+    return _STOCK.pop(0) if _STOCK else _new_two_panels()
+
 
 def mark_events(axes, times, label: bool = True) -> None:
     """Draw each event time as a dotted vertical line on every axis (labelled on the first)."""
@@ -36,7 +57,7 @@ def _save(fig, path: Path) -> Path:
 
 
 def fig_position(runs: dict[str, dict], path: Path, title: str = "") -> Path:
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True, gridspec_kw=_GRID)
+    fig, (a1, a2) = _two_panels()
     first = next(iter(runs.values()))
     a1.plot(first["time"], first["y_d"] * 1e3, "k--", lw=1.2, label="desired y_d")
     for i, (name, d) in enumerate(runs.items()):
@@ -54,7 +75,7 @@ def fig_position(runs: dict[str, dict], path: Path, title: str = "") -> Path:
 
 
 def fig_pressures(runs: dict[str, dict], path: Path, title: str = "") -> Path:
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True, gridspec_kw=_GRID)
+    fig, (a1, a2) = _two_panels()
     for i, (name, d) in enumerate(runs.items()):
         c = _COLORS[i % len(_COLORS)]
         a1.plot(d["time"], d["p_P"] / 1e5, color=c, lw=1.1, label=f"{name} p_P")
@@ -74,7 +95,7 @@ def fig_pressures(runs: dict[str, dict], path: Path, title: str = "") -> Path:
 
 
 def fig_voltages(runs: dict[str, dict], path: Path, title: str = "") -> Path:
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True, gridspec_kw=_GRID)
+    fig, (a1, a2) = _two_panels()
     for i, (name, d) in enumerate(runs.items()):
         c = _COLORS[i % len(_COLORS)]
         a1.plot(d["time"], d["u_P"], color=c, lw=0.9, label=name)

@@ -55,23 +55,41 @@ def _receive(fd: int):
 
 
 class FigureWorker:
-    """The figure process of one ``run_scenario`` (or any caller that renders several runs)."""
+    """The figure process of one ``run_scenario`` (or any caller that renders several runs).
 
-    def __init__(self):
+    ``launch=False`` defers starting the process to :meth:`launch` (called from another thread:
+    ``run_scenario`` starts it once the controllers are up, so that the three start-ups do not
+    share the cores with the master's own); :meth:`submit` waits for it."""
+
+    def __init__(self, launch: bool = True):
+        import threading
+
+        self.proc = None
+        self.jobs: dict[int, str] = {}
+        self._broken: str | None = None
+        self._launched = threading.Event()
+        if launch:
+            self.launch()
+
+    def launch(self) -> None:
         from . import ONE_THREAD_ENV
 
         env = {**ONE_THREAD_ENV, **os.environ}
         root = str(Path(__file__).resolve().parents[1])
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-        self.proc = subprocess.Popen([sys.executable, "-m", "cosim.render"], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, env=env)
-        self.jobs: dict[int, str] = {}
-        self._broken: str | None = None
+        try:
+            self.proc = subprocess.Popen([sys.executable, "-m", "cosim.render"], stdin=subprocess.PIPE,
+                                         stdout=subprocess.PIPE, env=env)
+        except OSError as e:
+            self._broken = f"the figure process did not start ({e})"
+        finally:
+            self._launched.set()
 
     def submit(self, data: dict, out_dir: Path, title: str, events=()) -> None:
         """Render ``cosim.plots.run_figures(data, out_dir, title, events)`` in the worker."""
         job = len(self.jobs)
         self.jobs[job] = title
+        self._launched.wait()
         if self._broken is None:
             try:
                 _send(self.proc.stdin, (job, data, str(out_dir), title, list(events)))
@@ -80,6 +98,11 @@ class FigureWorker:
 
     def wait(self) -> None:
         """Wait until every figure is written; raise CosimError naming the runs whose figures failed."""
+        self._launched.wait()
+        if self.proc is None:
+            if self.jobs:
+                raise CosimError(f"figures failed: {', '.join(self.jobs.values())}: not drawn ({self._broken})")
+            return
         try:
             self.proc.stdin.close()
         except OSError:
@@ -104,14 +127,17 @@ class FigureWorker:
             raise CosimError("figures failed: " + "; ".join(errors))
 
     def kill(self) -> None:
-        if self.proc.poll() is None:
+        if self.proc is not None and self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait()
 
 
 def _render(conn, job, data, out_dir, title, events) -> None:  # pragma: no cover - a forked child
+    import gc
+
     from .plots import run_figures
 
+    gc.disable()  # a short life: no collection (it would touch, and copy, the parent's pages)
     try:
         run_figures(data, Path(out_dir), title=title, events=events)
         conn.send((job, None))
@@ -128,7 +154,13 @@ def main() -> int:  # pragma: no cover - runs in the figure process
     from multiprocessing.connection import wait
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the master, which waits for us
-    from . import plots  # noqa: F401  (matplotlib, before the first job arrives)
+    from . import plots  # matplotlib, before the first job arrives
+
+    import gc
+
+    plots.prepare_figures(3)  # the three figures of a run, blank: each forked child takes its copies
+    gc.collect()
+    gc.freeze()  # the forked children's collector leaves these objects (and their pages) alone
 
     ctx = mp.get_context("fork")  # this process has one thread: forking it is safe
     stdin = sys.stdin.buffer.fileno()
