@@ -22,13 +22,13 @@ def run_scenario(sc: Scenario, controller: str | None = None, out: str | Path = 
                  progress: bool = True) -> list[RunResult]:
     """Run every controller of ``sc`` (or only ``controller``); one RunResult each.
 
-    The helper processes start in the background while the plant loads, one after the other in
-    the order they are needed: the controllers in the order of their runs, then the process that
-    draws the figures (cosim/render.py; each run's figures while the next run goes on). One at a
-    time, their start-ups (interpreter, imports, the controller design) take the master's second
-    core and leave it its own (docs/master.md, "Start-up"). A run that stops on a fault does not
-    stop the others: when every run is done (figures included), the first fault is raised again,
-    with ``.results`` holding all the results."""
+    The helper processes start in the background while the plant loads: the controllers, and the
+    process that draws the figures (cosim/render.py; each run's figures while the next run goes
+    on). Without figures the controllers start one at a time, in the order of their runs, so
+    that their start-ups (interpreter, imports, the controller design) take the second core and
+    leave the master its own; with figures all start at once (docs/master.md, "Start-up"). A run
+    that stops on a fault does not stop the others: when every run is done (figures included),
+    the first fault is raised again, with ``.results`` holding all the results."""
     from concurrent.futures import ThreadPoolExecutor
 
     from .errors import SimulationFault
@@ -42,9 +42,13 @@ def run_scenario(sc: Scenario, controller: str | None = None, out: str | Path = 
     factories = {n: _factory(sc, n) for n in names}  # every input checked before anything starts
     spawned = [n for n in names if _spawns_process(sc, n)]
     results, faults, used = [], [], set()
-    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="helpers-start")
+    # Without figures the master's own start-up is the critical path: the controllers start one
+    # at a time, in the order of their runs, and leave it a core. With figures, the figure process
+    # (matplotlib) is: it and the controllers start at once (docs/master.md, "Start-up").
+    figures = sc.record.plots
+    pool = ThreadPoolExecutor(max_workers=len(spawned) + 1 if figures else 1, thread_name_prefix="helpers-start")
+    background = Background(figures=figures, launch=pool.submit)
     futures = {n: pool.submit(factories[n]) for n in spawned}
-    background = Background(figures=sc.record.plots, launch=pool.submit)
     try:
         for name in names:
             fut = futures.get(name)

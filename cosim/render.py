@@ -68,6 +68,8 @@ class FigureWorker:
         self.jobs: dict[int, str] = {}
         self._broken: str | None = None
         self._launched = threading.Event()
+        self._lock = threading.Lock()
+        self._queued: list = []  # jobs submitted before the process started
         if launch:
             self.launch()
 
@@ -82,17 +84,28 @@ class FigureWorker:
                                          stdout=subprocess.PIPE, env=env)
         except OSError as e:
             self._broken = f"the figure process did not start ({e})"
-        finally:
+        with self._lock:
+            queued, self._queued = self._queued, []
+            for msg in queued:
+                self._send(msg)
             self._launched.set()
 
     def submit(self, data: dict, out_dir: Path, title: str, events=()) -> None:
-        """Render ``cosim.plots.run_figures(data, out_dir, title, events)`` in the worker."""
-        job = len(self.jobs)
-        self.jobs[job] = title
-        self._launched.wait()
+        """Render ``cosim.plots.run_figures(data, out_dir, title, events)`` in the worker (queued
+        until the process has started; never blocks on it)."""
+        with self._lock:
+            job = len(self.jobs)
+            self.jobs[job] = title
+            msg = (job, data, str(out_dir), title, list(events))
+            if self._launched.is_set():
+                self._send(msg)
+            else:
+                self._queued.append(msg)
+
+    def _send(self, msg) -> None:
         if self._broken is None:
             try:
-                _send(self.proc.stdin, (job, data, str(out_dir), title, list(events)))
+                _send(self.proc.stdin, msg)
             except (BrokenPipeError, OSError) as e:
                 self._broken = f"the figure process is gone ({e})"
 
