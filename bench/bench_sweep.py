@@ -230,7 +230,13 @@ for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(k, "1")
 import psutil
 from cosim import sweep as S
-spin, stop, path = float(sys.argv[1]), sys.argv[2], sys.argv[3]
+spin, stop, path, place = float(sys.argv[1]), sys.argv[2], sys.argv[3], sys.argv[4]
+if place == "one CPU":      # master and controller server on one CPU (several pinned workers)
+    os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[-1]})
+elif place == "two CPUs":   # master on one, its server on another (a single pinned worker)
+    cpus = sorted(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpus[0]})
+    S._SERVER_CPU = cpus[1]
 sw = S.load_sweep(path, ["time.stop=" + stop])
 d = tempfile.mkdtemp()
 tasks = [{**t.__dict__, "runs_dir": d, "spin_us": spin} for t in sw.tasks]
@@ -244,8 +250,8 @@ w = time.perf_counter() - w0
 c = sum(resource.getrusage(resource.RUSAGE_SELF)[:2]) - c0
 s = sum(srv.cpu_times()[:2]) - s0
 n = len(tasks) - 2
-print(f"  link spin {spin:5.0f} us: {w / n:.3f} s per run; CPU {c / n:.3f} s master + {s / n:.3f} s controller "
-      f"= {(c + s) / w:.2f} cores busy")
+print(f"  {place:9s} link spin {spin:5.0f} us: {w / n:.3f} s per run; CPU {c / n:.3f} s master + "
+      f"{s / n:.3f} s controller = {(c + s) / w:.2f} cores busy")
 S._controller_server(spin).stop()
 """
 
@@ -254,9 +260,10 @@ def cores_busy(path: Path, stop: float) -> None:
     """CPU demand of one run (master + controller process), warm, in a child process."""
     import subprocess
 
-    print("\ncores kept busy by one run (1 warm worker, in a child process):")
-    for spin in (0.0, 200.0):
-        r = subprocess.run([sys.executable, "-c", CORES_BUSY, str(spin), str(stop), str(path)],
+    print("\ncores kept busy by one run (1 warm worker, in a child process), by placement of the master "
+          "and its controller server:")
+    for place, spin in (("unpinned", 0.0), ("unpinned", 200.0), ("one CPU", 0.0), ("two CPUs", 200.0)):
+        r = subprocess.run([sys.executable, "-c", CORES_BUSY, str(spin), str(stop), str(path), place],
                            capture_output=True, text=True, cwd=ROOT)
         print(r.stdout.rstrip() or f"  (failed: {r.stderr.strip().splitlines()[-1:]})", flush=True)
 
