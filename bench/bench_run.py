@@ -229,10 +229,16 @@ def child_fmu_path() -> dict:
 
 
 def child_default_transport() -> dict:
+    """The transport nominal's controllers get by default (``auto`` resolved where the tree has it)."""
     from cosim.scenario import load_scenario
 
     sc = load_scenario(NOMINAL)
-    return {"transport": getattr(sc.controllers[0], "transport", "unix")}
+    spec = sc.controllers[0]
+    try:
+        from cosim.controllers import link_transport
+    except ImportError:
+        return {"transport": getattr(spec, "transport", "unix")}
+    return {"transport": link_transport(spec)}
 
 
 def child_monolithic(scenario: str, controller: str, repeat: int) -> dict:
