@@ -24,13 +24,13 @@ import numpy as np
 
 from controller.link import ControllerError
 
-from .algorithm import PROFILE_KEYS, Exchange, Progress, Stages, controller_check, run_steps
+from .algorithm import PROFILE_KEYS, Exchange, Progress, Stages, controller_check, reply_into, run_steps
 from .errors import CosimError, SimulationFault
 from .manipulators import Delay, Events, plan_events
 from .pacing import Pacer, lateness_figure
 from .sensors import Sensors, active as sensors_active
 from .observers import PHYSICAL_RANGE, ProgressBar, RangeCheck  # noqa: F401  (PHYSICAL_RANGE re-exported)
-from .recording import Recorder, sanitize, utc_now, versions, write_json_atomic
+from .recording import Recorder, sanitize, utc_now, versions, write_json_atomic, write_mat
 from .units import parse_unit
 
 MEASUREMENTS = ["y", "v", "a", "p_P", "p_N", "T_P", "T_N"]
@@ -105,11 +105,63 @@ def check_events(sc) -> None:
         binding.close()
 
 
-def open_plant(sc, needs: list[str]):
-    """Load the plant FMU and check its mapping offers what the run needs (all problems at once)."""
+def open_plant(sc, needs: list[str], plants: "PlantPool | None" = None):
+    """Load the plant FMU and check its mapping offers what the run needs (all problems at once);
+    with ``plants``, an instance of the same FMU that an earlier run left there (reset) is used."""
     from .binding import PlantBinding
 
-    return PlantBinding(sc, plant_fmu_path(sc), needs, extra=sc.record.extra_outputs)
+    path = plant_fmu_path(sc)
+    slave = plants.take(sc, path) if plants is not None else None
+    try:
+        return PlantBinding(sc, path, needs, extra=sc.record.extra_outputs, slave=slave)
+    except BaseException:
+        if slave is not None:
+            slave.close()
+        raise
+
+
+class PlantPool:
+    """Plant FMU instances kept between the runs of one process (a sweep worker), one per FMU.
+
+    A run hands its instance back (:meth:`give`): it is terminated and reset (fmi2Reset), and the
+    next run of the same FMU takes it (:meth:`take`) instead of loading, instantiating and freeing
+    one of its own (~3-7 ms a run). Only the built-in plant is kept: its wrapper implements
+    fmi2Reset fully (every variable back to its start value, the physics' state dropped), which
+    tests/test_sweep.py checks bit for bit; a vendor FMU's reset is not trusted. An instance whose
+    run ended on a fault, or whose reset fails, is freed."""
+
+    def __init__(self):
+        self._free: dict = {}
+
+    @staticmethod
+    def _key(sc, path: Path):
+        p = sc.plant
+        if p.fmu != "builtin" or p.isolation != "none" or p.kind not in ("auto", "CoSimulation"):
+            return None
+        st = path.stat()
+        return (str(path.resolve()), st.st_size, st.st_mtime_ns)
+
+    def take(self, sc, path: Path):
+        key = self._key(sc, path)
+        return self._free.pop(key, None) if key is not None else None
+
+    def give(self, sc, path: Path, slave) -> bool:
+        """Keep ``slave`` for the next run (True), or free it (False)."""
+        key = self._key(sc, path)
+        if key is None or key in self._free or not getattr(slave, "instantiated", False):
+            slave.close()
+            return False
+        try:
+            slave.reset()
+        except SimulationFault:
+            slave.close()
+            return False
+        self._free[key] = slave
+        return True
+
+    def close(self) -> None:
+        while self._free:
+            self._free.popitem()[1].close()
 
 
 # -- the run ---------------------------------------------------------------------------------------
@@ -136,17 +188,24 @@ def plant_y0(sc) -> float:
     return float(v) if isinstance(v, (int, float)) else float(parse_unit(v.unit).to_si(v.value))
 
 
-def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: bool = True) -> RunResult:
+def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: bool = True,
+            background: "Background | None" = None, plants: PlantPool | None = None) -> RunResult:
     """Run the scenario ``sc`` with one controller; write results under out_root/<scenario>/<run>.
 
     Sets up the plant, the controller, the observers and the manipulators, runs the stepping
     algorithm (cosim/algorithm.py), then writes the manifest, the metrics and the figures, on every
-    path: a run stopped by a fault or Ctrl-C keeps what it recorded, marked incomplete."""
+    path: a run stopped by a fault or Ctrl-C keeps what it recorded, marked incomplete.
+
+    With ``plants`` (a :class:`PlantPool`), the plant instance comes from there when it holds one of
+    this FMU, and goes back there (reset) after a run that ended well. With ``background`` (a :class:`Background`), closing the controller (waiting for its process to
+    leave) and drawing the figures are handed to it, and are done once ``background.wait()``
+    returns; without, they are done before this returns."""
     from controller.trajectory import trajectory_from_spec
 
     traj = trajectory_from_spec(sc.reference)
     closed_loop = run_name != (sc.open_loop.name if sc.open_loop else None)
-    plant = open_plant(sc, MEASUREMENTS if closed_loop else [])
+    plant = open_plant(sc, MEASUREMENTS if closed_loop else [], plants)
+    reused = getattr(plant.slave, "instantiated", False)
     try:
         planned = plan_events(sc, plant)  # every event checked before anything is written
     except BaseException:
@@ -171,6 +230,7 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         "fmu": {"path": str(slave.path), "sha256": slave.sha256, "guid": slave.guid,
                 "fmi_version": slave.fmi_version, "model_name": slave.md.modelName,
                 "kind": getattr(slave, "kind", "CoSimulation"), "isolation": sc.plant.isolation,
+                "instance": "kept from the previous run, reset (fmi2Reset)" if reused else "new",
                 "worker_pid": getattr(slave, "pid", None),
                 "capabilities": getattr(plant, "capabilities", None), "notes": list(getattr(plant, "notes", []))},
         "step_size_s": h, "start_time_s": t0, "stop_time_s": t_stop,
@@ -186,6 +246,7 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         plant.start(t0, t_stop, h)
         ctrl = make_controller()
         manifest["controller_pid"] = ctrl.pid
+        manifest["controller_link"] = getattr(ctrl, "transport", "in-process")  # "shm" or "socket"
         manifest["events"] = [p.manifest(t0, h, sc.events[p.index]) for p in planned]
         if sensors_active(sc.sensors):
             manifest["sensors"] = sc.sensors.model_dump(mode="json")
@@ -196,9 +257,9 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         for stale in ("timeseries.csv", "metrics.json", "timeseries.mat"):
             (out_dir / stale).unlink(missing_ok=True)
         rec = Recorder(out_dir / "timeseries.csv", ex.output_names, ex.controller_names, t0, h, N,
-                       sc.record.every, reference=lambda t: traj.eval(t)[0],
+                       sc.record.every, ex, reference=lambda t: traj.eval(t)[0],
                        measured=MEASUREMENTS if meas_m else None)
-        cmd_m = [Delay(sc.controller_delay_steps)]
+        cmd_m = [Delay(sc.controller_delay_steps)] if sc.controller_delay_steps else []
         if any(p.stage == "command" for p in planned):
             cmd_m.append(Events("command", planned))
         plant_m = [Events("plant", planned, slave)] if any(p.stage == "plant" for p in planned) else []
@@ -214,8 +275,8 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         write_json_atomic(out_dir / "manifest.json", sanitize(manifest))
         manifest["setup_time_s"] = time.perf_counter() - wall0
         try:
-            run_steps(plant, ctrl, ex, stages, t0, h, N, controller_check(ex.controller_names, run_name),
-                      take_meas, prog, pacer)
+            run_steps(plant, reply_into(ctrl, ex, run_name), ex, stages, t0, h, N,
+                      controller_check(ex.controller_names, run_name), take_meas, prog, pacer)
         finally:
             rec.write_s_in_loop = rec.write_s
         manifest["complete"] = True
@@ -233,11 +294,14 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         for close in closers:
             close()
         if ctrl is not None:
-            try:
-                ctrl.close()
-            except Exception:
-                pass
-        plant.close()
+            if background is not None:
+                background.close(ctrl)
+            else:
+                _close_quietly(ctrl)
+        if plants is not None and manifest["complete"]:
+            plants.give(sc, slave.path, plant.detach())
+        else:
+            plant.close()
         if rec is not None:
             rec.close()
     manifest["wall_time_s"] = time.perf_counter() - wall0
@@ -264,7 +328,8 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
             raise error
         raise CosimError("internal: the run ended before recording started")
     metrics, crits = _finish(sc, run_name, out_dir, manifest, rec.data(), traj, closed_loop,
-                             [e["applied_at_s"] for e in manifest.get("events", [])])
+                             [e["applied_at_s"] for e in manifest.get("events", [])],
+                             background.figures if background is not None else None)
     if pacer is not None and manifest["realtime"].get("steps"):
         metrics["lateness_p99_us"] = manifest["realtime"]["lateness_p99_us"]
         if sc.record.plots:
@@ -314,8 +379,49 @@ def _exchange(plant, ctrl, closed_loop: bool, manipulated: bool):
     return ex, take
 
 
-def _finish(sc, run_name, out_dir, manifest, data, traj, closed_loop, marks=()):
-    """Manifest, metrics and criteria, .mat and figures of a run (complete or not)."""
+def _close_quietly(ctrl) -> None:
+    try:
+        ctrl.close()
+    except Exception:  # the run's own error (if any) says what went wrong; this is only the tidy-up
+        pass
+
+
+class Background:
+    """What a run hands off so that the next run can start at once: closing its controller (BYE
+    sent at once; the wait for the process to leave, 50-100 ms, in a thread) and, with
+    ``figures=True``, drawing its figures in a :class:`cosim.render.FigureWorker`, which imports
+    matplotlib while the plant loads. :meth:`wait` returns when all of it is done."""
+
+    def __init__(self, figures: bool = False, launch=None):
+        """``launch``: a function that runs a callable in the background (an executor's submit),
+        which starts the figure process; without, it starts here."""
+        from .render import FigureWorker
+
+        self.figures = FigureWorker(launch=launch is None) if figures else None
+        if self.figures is not None and launch is not None:
+            launch(self.figures.launch)
+        self._threads: list = []
+
+    def close(self, ctrl) -> None:
+        import threading
+
+        t = threading.Thread(target=_close_quietly, args=(ctrl,), name="controller-close", daemon=True)
+        t.start()
+        self._threads.append(t)
+
+    def wait(self) -> None:
+        """Join the controller closes and the figures (CosimError if figures failed)."""
+        for t in self._threads:
+            t.join()
+        self._threads.clear()
+        if self.figures is not None:
+            figures, self.figures = self.figures, None
+            figures.wait()
+
+
+def _finish(sc, run_name, out_dir, manifest, data, traj, closed_loop, marks=(), figures=None):
+    """Manifest, metrics and criteria, .mat and figures of a run (complete or not); ``figures``: a
+    FigureWorker that draws them (else they are drawn here)."""
     metrics, crits = {}, []
     write_json_atomic(out_dir / "manifest.json", sanitize(manifest))
     if data is not None and len(data["time"]) > 1 and closed_loop:
@@ -335,15 +441,13 @@ def _finish(sc, run_name, out_dir, manifest, data, traj, closed_loop, marks=()):
              "settings": {"convergence_band_m": band, "convergence_window_end_s": t_end,
                           "steady_state_windows_s": windows}}))
     if data is not None and sc.record.mat:
-        _write_mat(out_dir / "timeseries.mat", data)
+        write_mat(out_dir / "timeseries.mat", data)
     if data is not None and sc.record.plots and len(data["time"]) > 1:
-        from .plots import run_figures
+        if figures is not None:
+            figures.submit(data, out_dir, f"{sc.name} / {run_name}", marks)
+        else:
+            from .plots import run_figures
 
-        run_figures(data, out_dir, title=f"{sc.name} / {run_name}", events=marks)
+            run_figures(data, out_dir, title=f"{sc.name} / {run_name}", events=marks)
     return metrics, crits
 
-
-def _write_mat(path: Path, data: dict) -> None:
-    from scipy.io import savemat
-
-    savemat(path, {k: v for k, v in data.items()}, do_compression=True)

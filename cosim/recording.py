@@ -1,7 +1,7 @@
 """Recording a run: the time series (an exchange observer) and the run manifest.
 
-:class:`Recorder` copies each recorded sample into preallocated arrays (three array copies per
-step, nothing allocated, nothing formatted). ``timeseries.csv`` is written in blocks of ``CHUNK``
+:class:`Recorder` copies each recorded sample into preallocated arrays (three row copies per
+step, ~0.5 us: nothing allocated, nothing formatted, nothing looked up). ``timeseries.csv`` is written in blocks of ``CHUNK``
 rows as they fill, and the rest at :meth:`Recorder.close`, which runs on every path (success,
 fault, Ctrl-C), so an incomplete run keeps every sample it had. Values are printed with 17
 significant digits: a float64 read back is the same bit pattern, and two runs of the same scenario
@@ -10,6 +10,7 @@ give byte-identical files. Metrics and the .mat file are made from the arrays in
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -25,7 +26,8 @@ CHUNK = 65536  # rows per block of the time series, written to the CSV when full
 
 class Recorder:
     """Exchange observer: records (t_k, y_d, e, outputs at t_k, input on [t_k, t_k+1), controller
-    signals at t_k) at every ``every``-th step and the last one (docs/master.md, step 4).
+    signals at t_k) at every ``every``-th step and the last one (docs/master.md, step 4), from the
+    buffers of the run's :class:`cosim.algorithm.Exchange` ``exchange``.
 
     Columns: ``time, y_d, e, <output_names>, u_P, u_N, <controller signals but u_P, u_N>`` (a
     controller signal named like an output gets the prefix ``ctrl_``). ``y_d`` is the controller's
@@ -34,7 +36,7 @@ class Recorder:
     of the recorded rows, evaluated at the end)."""
 
     def __init__(self, path: Path, output_names: list[str], controller_names: list[str], t0: float,
-                 h: float, N: int, every: int, reference=None, measured: list[str] | None = None):
+                 h: float, N: int, every: int, exchange, reference=None, measured: list[str] | None = None):
         self.path = Path(path)
         self.out_names, self.ctrl_names = list(output_names), list(controller_names)
         self.t0, self.h, self.N, self.every = t0, h, N, every
@@ -52,32 +54,45 @@ class Recorder:
         self.U = np.empty((cap, 2))
         self.R = np.empty((cap, len(self.ctrl_names)))
         self.M = np.empty((cap, len(self.measured)))
-        self.cap, self.n, self.rows_written = cap, 0, 0
+        self.cap, self._n, self.rows_written = cap, [0], 0
         self.write_s = 0.0  # seconds spent writing blocks to the CSV
         self.write_s_in_loop = 0.0  # of which while the loop ran (set by the master)
         self.blocks: list[np.ndarray] = []
         self._f = open(self.path, "w", newline="")
         self._f.write(",".join(self.columns) + "\n")
         self._f.flush()
-        self.apply = self._recorder()
+        self.apply = self._recorder(exchange)
 
-    def _recorder(self):
-        Y, U, R, M, cap, every, N = self.Y, self.U, self.R, self.M, self.cap, self.every, self.N
-        rec = self
+    @property
+    def n(self) -> int:
+        """Rows in the current block (not yet written)."""
+        return self._n[0]
+
+    @n.setter
+    def n(self, value: int) -> None:
+        self._n[0] = value
+
+    def _recorder(self, ex):
+        """``apply(k, t, ex)``, copying from the buffers of the run's Exchange ``ex`` (they stay put
+        for the whole run), bound once."""
+        Y, U, R, M, cap, every, N, cell, flush = (self.Y, self.U, self.R, self.M, self.cap, self.every,
+                                                  self.N, self._n, self.flush)
+        outputs, inputs, res, meas = ex.outputs, ex.inputs, ex.res, ex.meas
         has_m = bool(self.measured)
-        def apply(k, t, ex):
-            if every != 1 and k % every and k != N:
+
+        def apply(k, t, _ex):
+            if k % every and k != N:
                 return
-            j = rec.n
+            j = cell[0]
             if j == cap:
-                rec.flush()
+                flush()
                 j = 0
-            Y[j] = ex.outputs
-            U[j] = ex.inputs
-            R[j] = ex.res
+            Y[j] = outputs
+            U[j] = inputs
+            R[j] = res
             if has_m:
-                M[j] = ex.meas
-            rec.n = j + 1
+                M[j] = meas
+            cell[0] = j + 1
         return apply
 
     @property
@@ -115,7 +130,9 @@ class Recorder:
         t = time.perf_counter()
         if self.n:
             block = self._block()
-            np.savetxt(self._f, block, fmt="%.17g", delimiter=",")
+            # one formatting call for the block (np.savetxt's bytes, formatted per row, ~15 % slower)
+            n, m = block.shape
+            self._f.write(("\n".join([",".join(["%.17g"] * m)] * n) + "\n") % tuple(block.ravel().tolist()))
             self.blocks.append(block)
             self.rows_written += self.n
             self.n = 0
@@ -138,6 +155,37 @@ class Recorder:
             return None
         arr = self.blocks[0] if len(self.blocks) == 1 else np.concatenate(self.blocks)
         return {name: arr[:, i] for i, name in enumerate(self.columns)}
+
+
+def write_mat(path: Path, data: dict[str, np.ndarray]) -> None:
+    """Write ``data`` (name -> 1-D float array) as a MATLAB 5 MAT-file: one compressed 1 x n double
+    row vector per name, as ``scipy.io.savemat(path, data, do_compression=True)`` writes it
+    (scipy.io.loadmat and MATLAB read it back; tests/test_master_semantics.py). Written here because
+    importing scipy.io costs ~0.3 s of a run (docs/master.md, "Start-up"). Atomic: a .tmp file
+    replaced at the end."""
+    import struct
+    import zlib
+
+    def element(kind: int, payload: bytes) -> bytes:
+        # tag (type, byte count) and the payload padded to 8 bytes (MAT-file format, "Data element")
+        return struct.pack("<II", kind, len(payload)) + payload + b"\0" * (-len(payload) % 8)
+
+    mi_int8, mi_int32, mi_uint32, mi_double, mi_matrix, mi_compressed = 1, 5, 6, 9, 14, 15
+    mx_double_class = 6
+    head = f"MATLAB 5.0 MAT-file Platform: {os.name}, Created on: {time.asctime()} by pneumatic-cosim"
+    out = [head.encode("ascii")[:116].ljust(116, b" ") + b"\0" * 8 + struct.pack("<H", 0x0100) + b"IM"]
+    for name, values in data.items():
+        v = np.ascontiguousarray(values, dtype="<f8").ravel()
+        matrix = (element(mi_uint32, struct.pack("<II", mx_double_class, 0))
+                  + element(mi_int32, struct.pack("<ii", 1, v.size))
+                  + element(mi_int8, name.encode("ascii"))
+                  + element(mi_double, v.tobytes()))
+        packed = zlib.compress(struct.pack("<II", mi_matrix, len(matrix)) + matrix)
+        out.append(struct.pack("<II", mi_compressed, len(packed)) + packed)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        f.write(b"".join(out))
+    os.replace(tmp, path)
 
 
 def read_timeseries(path: Path) -> dict[str, np.ndarray]:
@@ -178,7 +226,10 @@ def sanitize(obj):
     return obj
 
 
-def versions() -> dict[str, str]:
+@functools.lru_cache(maxsize=1)
+def _versions() -> tuple:
+    """Looked up once per process (importlib.metadata reads each package's METADATA file: ~17 ms
+    for these seven, per run in a sweep before it was kept)."""
     from importlib import metadata
 
     out = {"python": sys.version.split()[0], "platform": platform.platform()}
@@ -187,7 +238,12 @@ def versions() -> dict[str, str]:
             out[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
             out[pkg] = "not installed"
-    return out
+    return tuple(out.items())
+
+
+def versions() -> dict[str, str]:
+    """Python, platform and the versions of the packages a run depends on."""
+    return dict(_versions())
 
 
 def utc_now() -> str:
