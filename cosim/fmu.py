@@ -26,17 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
+from plant_fmu.fmu_boot import cache_root  # one per-user cache folder for the project (stdlib only)
+
 from .errors import CosimError, SimulationFault
 
 _STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 
 
-def cache_root() -> Path:
-    root = os.environ.get("COSIM_CACHE_DIR")
-    if root:
-        return Path(root)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "pneumatic-cosim"
 
 
 def sha256_file(path: Path) -> str:
