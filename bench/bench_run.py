@@ -16,10 +16,13 @@ Rows, and how each is measured (the command of each is printed under the table):
   ``cosim run scenarios/nominal.yaml``, figures and .mat off) over the same plant and controller
   code stepped in one Python loop with no FMI and no process boundary
   (``plant_fmu.integrator.Plant`` + ``controller.factory.build_controller``), per controller;
-- per step: the master's own breakdown (``step_breakdown_us`` in manifest.json): plant FMI calls
-  (getReal + setReal + doStep), controller round trip by transport (unix, tcp, shm; the
-  controller's own compute time from the ``compute_us`` column beside it), recording, checks and
-  copies;
+- per step: the master's own breakdown (``step_breakdown_us`` in manifest.json, means over the
+  1000 steps): plant FMI calls (getReal + setReal + doStep), controller round trip by transport
+  (unix, tcp, shm; the controller's own compute time from the ``compute_us`` column beside it),
+  recording, checks and copies. Each controller runs alone (``--controller NAME``): in a run of
+  both, the second controller's process starts while the first steps and the first leaves while
+  the second steps (start-up overlaps on purpose, docs/master.md), and a 1000-step loop of ~30 ms
+  would measure that;
 - ``cosim run scenarios/nominal.yaml`` as a whole process, warm (after one unmeasured run), with
   figures and .mat, and without (``--set record.plots=false --set record.mat=false``): wall time,
   and the CPU time of the process and its children in brackets;
@@ -99,6 +102,12 @@ class Tree:
         return Path(out["path"])
 
 
+def _foreign_cell(f) -> str:
+    wall, cpu, aborted, n = f
+    cell = f"{wall:.2f} s ({cpu:.2f} s)" if wall is not None else "no clean run"
+    return cell + (f", {aborted} of {n} aborted" if aborted else "")
+
+
 def median(xs):
     xs = [x for x in xs if x is not None]
     return statistics.median(xs) if xs else None
@@ -148,14 +157,18 @@ def measure(tree: Tree, repeat: int, points: int, u_file: Path, work: Path, log)
         w, c, _ = tree.run(tree.cosim("run", NOMINAL, "--quiet", "--out", str(out), *QUIET))
         walls["quiet"].append(w)
         cpus["quiet"].append(c)
-        runs[default_tr].append({n: read_run(out / "nominal" / n) for n in sc_ctrl})
+        # per step: each controller in a run of its own, so that the other controller's process
+        # (starting while the first run steps, leaving while the second does) is not in its steps
         for t in TRANSPORTS:
-            if t == default_tr or not supported[t]:
+            if not supported[t]:
                 continue
-            out = work / f"{t}{i}"
-            tree.run(tree.cosim("run", NOMINAL, "--quiet", "--out", str(out), *QUIET,
-                                "--set", f"controllers.ISM.transport={t}", "--set", f"controllers.CF.transport={t}"))
-            runs[t].append({n: read_run(out / "nominal" / n) for n in sc_ctrl})
+            one = {}
+            for n in sc_ctrl:
+                out = work / f"{t}{i}{n}"
+                tree.run(tree.cosim("run", NOMINAL, "--quiet", "--out", str(out), *QUIET, "--controller", n,
+                                    *([] if t == default_tr else ["--set", f"controllers.{n}.transport={t}"])))
+                one[n] = read_run(out / "nominal" / n)
+            runs[t].append(one)
     res["whole_full"] = (median(walls["full"]), median(cpus["full"]))
     res["whole_quiet"] = (median(walls["quiet"]), median(cpus["quiet"]))
     per = {}
@@ -177,12 +190,16 @@ def measure(tree: Tree, repeat: int, points: int, u_file: Path, work: Path, log)
     log(f"[{tree.label}] plant FMU in a foreign host (fresh python + fmpy.simulate_fmu)")
     script = work / "foreign.py"
     script.write_text(FOREIGN)
-    fw = []
+    fw, aborted = [], 0
     for i in range(repeat + 1):
-        w, c, _ = tree.run([tree.python, str(script), str(fmu)])
-        if i:
+        # an abort at exit is a result of the row (pythonfmu's wrapper did that), not a bench failure
+        w, c, p = tree.run([tree.python, str(script), str(fmu)], check=False)
+        if p.returncode != 0:
+            aborted += 1
+            log(f"[{tree.label}]   exited {p.returncode}: {p.stderr.strip().splitlines()[-1:] or ''}")
+        elif i:
             fw.append((w, c))
-    res["foreign"] = (median([x[0] for x in fw]), median([x[1] for x in fw]))
+    res["foreign"] = (median([x[0] for x in fw]), median([x[1] for x in fw]), aborted, repeat + 1)
 
     log(f"[{tree.label}] plant FMU alone")
     res["alone"] = tree.child("fmu-alone", fmu, u_file, repeat)
@@ -450,7 +467,7 @@ def table(results: dict, args) -> list[tuple[str, list[str], str]]:
     row("  the same without figures and .mat: wall (CPU)",
         [f"{r['whole_quiet'][0]:.2f} s ({r['whole_quiet'][1]:.2f} s)" for r in R], "")
     row("plant FMU in a foreign host (fresh python, simulate_fmu, 0.6 s): wall (CPU)",
-        [f"{r['foreign'][0]:.2f} s ({r['foreign'][1]:.2f} s)" for r in R], "<= 1.2 s (0.6)")
+        [_foreign_cell(r["foreign"]) for r in R], "<= 1.2 s (0.6)")
     row("plant FMU alone, warm, per simulated second: CPU (wall)",
         [f"{r['alone']['cpu_ms_per_s']:.1f} ms ({r['alone']['wall_ms_per_s']:.1f} ms)" for r in R], "<= 15 ms (8)")
     row(f"sweep parallel efficiency, 2 workers, warm ({R[0]['sweep']['runs']} runs of 1 s)",
@@ -464,7 +481,7 @@ def table(results: dict, args) -> list[tuple[str, list[str], str]]:
 COMMANDS = f"""\
 commands (run in each tree, with PYTHONPATH=DIR and its interpreter PY):
   co-simulation loop, per step:  PY -m cosim.cli run {NOMINAL} --quiet {' '.join(QUIET)}
-                                 [--set controllers.ISM.transport=T --set controllers.CF.transport=T]
+                                 --controller ISM|CF [--set controllers.ISM|CF.transport=T]
                                  -> manifest.json loop_time_s, step_breakdown_us; timeseries.csv compute_us
   monolithic loop:               PY bench/bench_run.py --child monolithic {NOMINAL} ISM|CF R
   whole process:                 PY -m cosim.cli run {NOMINAL} --quiet [{' '.join(QUIET)}]

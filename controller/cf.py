@@ -223,9 +223,11 @@ class CFController:
 
     output_names = CF_OUTPUTS
 
-    def __init__(self, model, reference, settings: dict | CFSettings | None = None, h: float = 1e-3):
+    def __init__(self, model, reference, settings: dict | CFSettings | None = None, h: float = 1e-3,
+                 design: CFDesign | None = None):
+        """`design`: the result of design_cf(model, settings), when the caller has it already."""
         self.settings = settings if isinstance(settings, CFSettings) else CFSettings.from_dict(settings)
-        self.design = design_cf(model, self.settings)
+        self.design = design if design is not None else design_cf(model, self.settings)
         self.traj = trajectory_from_spec(reference)
         self.h = float(h)
         self._K = (self.design.K_y, self.design.K_v, self.design.K_a)

@@ -1,6 +1,10 @@
 """Build one controller from the JSON-able config dict of docs/architecture.md / docs/controller.md."""
 from __future__ import annotations
 
+import copy
+import json
+from collections import OrderedDict
+
 from .model import ControlModel, ModelError
 from .trajectory import trajectory_from_spec, TrajectoryError
 
@@ -9,6 +13,24 @@ CONFIG_KEYS = {"controller", "name", "h", "reference", "model", "settings", "y0"
 
 class ConfigError(ValueError):
     pass
+
+
+# The designs are pure functions of the model, the settings and the reference (15 to 18 ms each:
+# the ISM's uncertainty bounds, CF's bisection on the overshoot), and a server that stays up across
+# a sweep's runs is asked for the same design run after run. The last few are kept, by their inputs.
+_DESIGNS: OrderedDict = OrderedDict()
+_DESIGNS_KEPT = 32
+
+
+def _designed(kind: str, inputs: list, make):
+    key = kind + json.dumps(inputs, sort_keys=True, default=repr)
+    if key in _DESIGNS:
+        _DESIGNS.move_to_end(key)
+    else:
+        _DESIGNS[key] = make()
+        if len(_DESIGNS) > _DESIGNS_KEPT:
+            _DESIGNS.popitem(last=False)
+    return _DESIGNS[key]
 
 
 def build_controller(config: dict):
@@ -37,11 +59,15 @@ def build_controller(config: dict):
         from .ism import ISMController, ISMSettings, design_ism
         s = ISMSettings.from_dict(settings)
         ctl = ISMController(model, reference, s, h=h)
-        design = design_ism(model, s, reference, y0=float(config.get("y0", 0.0))).as_dict()
+        y0 = float(config.get("y0", 0.0))
+        design = copy.deepcopy(_designed("ism", [config["model"], settings, config.get("reference", "paper"), y0],
+                                         lambda: design_ism(model, s, reference, y0=y0).as_dict()))
     else:
-        from .cf import CFController, CFSettings
-        ctl = CFController(model, reference, CFSettings.from_dict(settings), h=h)
-        design = ctl.design.as_dict()
+        from .cf import CFController, CFSettings, design_cf
+        s = CFSettings.from_dict(settings)
+        cf_design = _designed("cf", [config["model"], settings], lambda: design_cf(model, s))
+        ctl = CFController(model, reference, s, h=h, design=cf_design)
+        design = cf_design.as_dict()
     return ctl, {"controller": kind, "name": config.get("name", kind.upper()), "h": h, "design": design}
 
 

@@ -115,3 +115,22 @@ def test_error_feedback_variant(model):
     assert out["e_v"] == pytest.approx(0.5 - v_d) and out["e_a"] == pytest.approx(10.0 - a_d)
     d = ctl.design
     assert out["u"] == pytest.approx(-(d.K_y * (0 - y_d) + d.K_v * (0.5 - v_d) + d.K_a * (10.0 - a_d)))
+
+
+def test_a_kept_design_is_the_design_of_its_own_inputs():
+    """build_controller keeps recent designs by their inputs: the same config gives the same gains
+    bit for bit, and a changed setting or model gets its own design, never a kept one."""
+    from controller.factory import _DESIGNS, build_controller
+
+    _DESIGNS.clear()
+    cfg = {"controller": "cf", "model": example_model_dict(), "settings": {"overshoot_percent": 4.6}}
+    fresh, info = build_controller(cfg)
+    kept, info2 = build_controller(json.loads(json.dumps(cfg)))
+    assert info2 == info and kept.design.gains.tobytes() == fresh.design.gains.tobytes()
+    other, _ = build_controller({**cfg, "settings": {"overshoot_percent": 10.0}})
+    assert other.design.overshoot_percent == pytest.approx(10.0, abs=0.01)
+    heavier = {**example_model_dict(), "M": 2 * example_model_dict()["M"]}
+    assert build_controller({**cfg, "model": heavier})[0].design.gains.tolist() == \
+        design_cf(heavier, {"overshoot_percent": 4.6}).gains.tolist()
+    meas = (0.001, 0.01, 0.1, 3e5, 3e5, 0.0, 0.0)
+    assert kept.step(0.3, meas) == fresh.step(0.3, meas)
