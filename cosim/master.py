@@ -271,7 +271,8 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
             stages.exchange_observers.append(bar)
         stages.exchange_observers = [_as_stage(o) for o in stages.exchange_observers]
         if sc.realtime.enabled:
-            pacer = Pacer(t0, h, N, sc.realtime.rtf, sc.realtime.overrun, sc.realtime.miss_after_s)
+            pacer = Pacer(t0, h, N, sc.realtime.rtf, sc.realtime.overrun, sc.realtime.miss_after_s,
+                          sc.realtime.spin_for(h))
         write_json_atomic(out_dir / "manifest.json", sanitize(manifest))
         manifest["setup_time_s"] = time.perf_counter() - wall0
         try:

@@ -544,6 +544,13 @@ class RealtimeSpec(_Strict):
     overrun: Literal["continue", "abort"] = Field("continue", description="a deadline miss is counted "
                                                                           "(continue) or stops the run (abort)")
     miss_after_s: float | None = Field(None, gt=0, description="lateness that makes a miss (default h/(2 rtf))")
+    spin_s: float | None = Field(None, ge=0, description="how long before each deadline the master spins on "
+                                 "the clock instead of sleeping [s] (default: the whole paced step, up to 2 ms; "
+                                 "a sleep can wake milliseconds late on a virtual machine)")
+
+    def spin_for(self, h: float) -> float:
+        """The spin of a paced step of h simulated seconds [s]."""
+        return self.spin_s if self.spin_s is not None else min(h / self.rtf, 2e-3)
 
 
 class EventSpec(_Strict):
