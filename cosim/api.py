@@ -49,6 +49,15 @@ def run_scenario(sc: Scenario, controller: str | None = None, out: str | Path = 
     pool = ThreadPoolExecutor(max_workers=len(spawned) + 1 if figures else 1, thread_name_prefix="helpers-start")
     background = Background(figures=figures, launch=pool.submit)
     futures = {n: pool.submit(factories[n]) for n in spawned}
+    if sc.realtime.enabled:
+        # A paced run shares the cores with nothing of ours: every helper is up before the first
+        # run, and figures are drawn after the last (docs/master.md, "Real-time pacing").
+        from concurrent.futures import wait
+
+        wait(list(futures.values()))
+        if background.figures is not None:
+            background.figures.wait_ready()
+            background.figures.hold()
     try:
         for name in names:
             fut = futures.get(name)

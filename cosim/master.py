@@ -27,7 +27,7 @@ from controller.link import ControllerError
 from .algorithm import PROFILE_KEYS, Exchange, Progress, Stages, controller_check, reply_into, run_steps
 from .errors import CosimError, SimulationFault
 from .manipulators import Delay, Events, plan_events
-from .pacing import Pacer, lateness_figure
+from .pacing import Pacer
 from .sensors import Sensors, active as sensors_active
 from .observers import PHYSICAL_RANGE, ProgressBar, RangeCheck  # noqa: F401  (PHYSICAL_RANGE re-exported)
 from .recording import Recorder, sanitize, utc_now, versions, write_json_atomic, write_mat
@@ -328,14 +328,13 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         if error is not None:
             raise error
         raise CosimError("internal: the run ended before recording started")
+    paced = pacer is not None and manifest["realtime"].get("steps")
     metrics, crits = _finish(sc, run_name, out_dir, manifest, rec.data(), traj, closed_loop,
                              [e["applied_at_s"] for e in manifest.get("events", [])],
-                             background.figures if background is not None else None)
-    if pacer is not None and manifest["realtime"].get("steps"):
+                             background.figures if background is not None else None,
+                             (pacer.late[:pacer.n], pacer.miss_after) if paced else None)
+    if paced:
         metrics["lateness_p99_us"] = manifest["realtime"]["lateness_p99_us"]
-        if sc.record.plots:
-            lateness_figure(pacer.late[:pacer.n], out_dir / "realtime_lateness.png",
-                            f"{sc.name} / {run_name}: real-time pacing", pacer.miss_after)
     if interrupted:
         raise KeyboardInterrupt
     result = RunResult(sc.name, run_name, out_dir, metrics, bool(manifest["complete"]),
@@ -420,9 +419,10 @@ class Background:
             figures.wait()
 
 
-def _finish(sc, run_name, out_dir, manifest, data, traj, closed_loop, marks=(), figures=None):
+def _finish(sc, run_name, out_dir, manifest, data, traj, closed_loop, marks=(), figures=None, lateness=None):
     """Manifest, metrics and criteria, .mat and figures of a run (complete or not); ``figures``: a
-    FigureWorker that draws them (else they are drawn here)."""
+    FigureWorker that draws them (else they are drawn here); ``lateness``: a paced run's (per-step
+    lateness, miss threshold), for its histogram."""
     metrics, crits = {}, []
     write_json_atomic(out_dir / "manifest.json", sanitize(manifest))
     if data is not None and len(data["time"]) > 1 and closed_loop:
@@ -445,10 +445,10 @@ def _finish(sc, run_name, out_dir, manifest, data, traj, closed_loop, marks=(), 
         write_mat(out_dir / "timeseries.mat", data)
     if data is not None and sc.record.plots and len(data["time"]) > 1:
         if figures is not None:
-            figures.submit(data, out_dir, f"{sc.name} / {run_name}", marks)
+            figures.submit(data, out_dir, f"{sc.name} / {run_name}", marks, lateness)
         else:
-            from .plots import run_figures
+            from .render import draw_run
 
-            run_figures(data, out_dir, title=f"{sc.name} / {run_name}", events=marks)
+            draw_run(data, out_dir, f"{sc.name} / {run_name}", marks, lateness)
     return metrics, crits
 

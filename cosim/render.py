@@ -25,6 +25,7 @@ from pathlib import Path
 from .errors import CosimError
 
 _LEN = struct.Struct("<Q")
+_READY = -1  # the figure process's first message: matplotlib is imported
 
 
 def _send(f, obj) -> None:
@@ -69,7 +70,9 @@ class FigureWorker:
         self._broken: str | None = None
         self._launched = threading.Event()
         self._lock = threading.Lock()
-        self._queued: list = []  # jobs submitted before the process started
+        self._queued: list = []  # jobs submitted before the process started, or while held
+        self._held = False
+        self._ready = False
         if launch:
             self.launch()
 
@@ -85,19 +88,46 @@ class FigureWorker:
         except OSError as e:
             self._broken = f"the figure process did not start ({e})"
         with self._lock:
-            queued, self._queued = self._queued, []
-            for msg in queued:
-                self._send(msg)
             self._launched.set()
+            if not self._held:
+                self._flush()
 
-    def submit(self, data: dict, out_dir: Path, title: str, events=()) -> None:
+    def _flush(self) -> None:
+        queued, self._queued = self._queued, []
+        for msg in queued:
+            self._send(msg)
+
+    def hold(self) -> None:
+        """Keep the jobs submitted from now on until :meth:`release` (a paced run must not share
+        the cores with figures being drawn)."""
+        with self._lock:
+            self._held = True
+
+    def release(self) -> None:
+        with self._lock:
+            self._held = False
+            if self._launched.is_set():
+                self._flush()
+
+    def wait_ready(self) -> None:
+        """Return once the figure process has imported matplotlib (or could not start)."""
+        self._launched.wait()
+        if self.proc is None or self._ready:
+            return
+        msg = _receive(self.proc.stdout.fileno())
+        self._ready = True
+        if msg is None:
+            self._broken = self._broken or "the figure process exited at start"
+
+    def submit(self, data: dict, out_dir: Path, title: str, events=(), lateness=None) -> None:
         """Render ``cosim.plots.run_figures(data, out_dir, title, events)`` in the worker (queued
-        until the process has started; never blocks on it)."""
+        until the process has started; never blocks on it); ``lateness``: (per-step lateness [s],
+        miss threshold [s]) of a paced run, drawn as its histogram too."""
         with self._lock:
             job = len(self.jobs)
             self.jobs[job] = title
-            msg = (job, data, str(out_dir), title, list(events))
-            if self._launched.is_set():
+            msg = (job, data, str(out_dir), title, list(events), lateness)
+            if self._launched.is_set() and not self._held:
                 self._send(msg)
             else:
                 self._queued.append(msg)
@@ -111,6 +141,7 @@ class FigureWorker:
 
     def wait(self) -> None:
         """Wait until every figure is written; raise CosimError naming the runs whose figures failed."""
+        self.release()
         self._launched.wait()
         if self.proc is None:
             if self.jobs:
@@ -127,6 +158,8 @@ class FigureWorker:
             if msg is None:
                 break
             job, err = msg
+            if job == _READY:
+                continue
             done.add(job)
             if err:
                 errors.append(f"{self.jobs.get(job, job)}: {err}")
@@ -145,14 +178,24 @@ class FigureWorker:
             self.proc.wait()
 
 
-def _render(conn, job, data, out_dir, title, events) -> None:  # pragma: no cover - a forked child
-    import gc
-
+def draw_run(data, out_dir: Path, title: str, events=(), lateness=None) -> None:
+    """The figures of one run: the paper's three, and a paced run's lateness histogram."""
     from .plots import run_figures
+
+    run_figures(data, out_dir, title=title, events=events)
+    if lateness is not None:
+        from .pacing import lateness_figure
+
+        late, miss_after = lateness
+        lateness_figure(late, out_dir / "realtime_lateness.png", f"{title}: real-time pacing", miss_after)
+
+
+def _render(conn, job, data, out_dir, title, events, lateness) -> None:  # pragma: no cover - a forked child
+    import gc
 
     gc.disable()  # a short life: no collection (it would touch, and copy, the parent's pages)
     try:
-        run_figures(data, Path(out_dir), title=title, events=events)
+        draw_run(data, Path(out_dir), title, events, lateness)
         conn.send((job, None))
     except Exception as e:  # reported to the master, which names the run
         conn.send((job, " ".join(f"{type(e).__name__}: {e}".split())))
@@ -174,6 +217,7 @@ def main() -> int:  # pragma: no cover - runs in the figure process
     plots.prepare_figures(3)  # the three figures of a run, blank: each forked child takes its copies
     gc.collect()
     gc.freeze()  # the forked children's collector leaves these objects (and their pages) alone
+    _send(sys.stdout.buffer, (_READY, None))
 
     ctx = mp.get_context("fork")  # this process has one thread: forking it is safe
     stdin = sys.stdin.buffer.fileno()

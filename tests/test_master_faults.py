@@ -229,3 +229,26 @@ def test_overrun_abort_is_a_fault_with_results_kept(probe_fmu, tmp_path):
     man = json.loads((tmp_path / "probe" / "idx" / "manifest.json").read_text())
     assert man["complete"] is False and man["realtime"]["deadline_misses"] == 1
     assert len(read_timeseries(tmp_path / "probe" / "idx" / "timeseries.csv")["time"]) == 21
+
+
+def test_a_paced_scenario_draws_its_lateness_after_the_runs(tmp_path):
+    """cosim run --realtime: every controller is up before the first paced step, each run gets its
+    lateness histogram (drawn by the figure process once the paced runs are over) and the summary
+    its late p99 column; the numbers are those of the unpaced run."""
+    root = Path(__file__).resolve().parents[1]
+    args = ["run", str(root / "scenarios" / "nominal.yaml"), "--set", "time.stop=0.2", "--set", "record.mat=false"]
+    free = subprocess.run(COSIM + args + ["--quiet", "--out", str(tmp_path / "free")], capture_output=True, text=True)
+    paced = subprocess.run(COSIM + args + ["--realtime", "--rtf", "4", "--out", str(tmp_path / "paced")],
+                           capture_output=True, text=True)
+    assert free.returncode == 0 and paced.returncode == 0, paced.stderr
+    assert "late p99 [us]" in paced.stdout
+    for name in ("ISM", "CF"):
+        run = tmp_path / "paced" / "nominal" / name
+        assert (run / "realtime_lateness.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (run / "fig3_position.png").is_file()
+        rt = json.loads((run / "manifest.json").read_text())["realtime"]
+        assert rt["steps"] == 201 and rt["rtf_target"] == 4.0
+        a = read_timeseries(tmp_path / "free" / "nominal" / name / "timeseries.csv")
+        b = read_timeseries(run / "timeseries.csv")
+        for col in ("y", "p_P", "p_N", "u_P", "u_N"):
+            np.testing.assert_array_equal(a[col], b[col])
