@@ -46,7 +46,8 @@ def run_scenario(sc: Scenario, controller: str | None = None, out: str | Path = 
     # at a time, in the order of their runs, and leave it a core. With figures, the figure process
     # (matplotlib) is: it and the controllers start at once (docs/master.md, "Start-up").
     figures = sc.record.plots
-    pool = ThreadPoolExecutor(max_workers=len(spawned) + 1 if figures else 1, thread_name_prefix="helpers-start")
+    at_once = figures or sc.realtime.enabled  # paced: every helper is awaited before the first run
+    pool = ThreadPoolExecutor(max_workers=len(spawned) + 1 if at_once else 1, thread_name_prefix="helpers-start")
     background = Background(figures=figures, launch=pool.submit)
     futures = {n: pool.submit(factories[n]) for n in spawned}
     if sc.realtime.enabled:
