@@ -8,3 +8,15 @@
 #: sets the same variables by default (distributed.nanny.pre-spawn-environ). A value already set
 #: is kept.
 ONE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def child_env() -> dict:
+    """The environment of a Python helper process of ours: this one's, one BLAS thread (unless set),
+    and the project's root first on PYTHONPATH (so that it imports this very tree)."""
+    import os
+    from pathlib import Path
+
+    env = {**ONE_THREAD_ENV, **os.environ}
+    root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env

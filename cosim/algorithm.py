@@ -41,7 +41,6 @@ class Exchange:
     output_names: list
     controller_names: list
     res: np.ndarray = None       # the controller's outputs at t_k (u_P, u_N first), written each step
-    closed_loop: bool = True
 
     def __post_init__(self):
         if self.res is None:
@@ -66,9 +65,9 @@ class Progress:
     steps_done: int = 0          # communication points fully handled (k + 1 after point k)
     completed: bool = False
     loop_time_s: float = 0.0
-    prof: np.ndarray = field(default_factory=lambda: np.zeros(5))
-    # prof: plant FMI, controller round trip, exchange observers (recording), checks and copies,
-    # pacing waits (excluded from the others)
+    prof: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    # prof: plant FMI, controller round trip, exchange observers (recording), checks and copies
+    # (the pacer's waits are in none of them)
 
 
 PROFILE_KEYS = ("plant_fmi", "controller_round_trip", "recording", "checks_and_copies")
@@ -119,7 +118,7 @@ def run_steps(plant, ctrl, ex: Exchange, st: Stages, t0: float, h: float, N: int
     read, write, step = plant.read_outputs, plant.write_inputs, plant.do_step
     accept, controller_fault = check_controller
     meas, res, inputs = ex.meas, ex.res, ex.inputs
-    p_plant = p_ctrl = p_obs = p_chk = p_wait = 0.0
+    p_plant = p_ctrl = p_obs = p_chk = 0.0
     k = -1
     loop0 = t_end = perf()
     try:
@@ -136,9 +135,7 @@ def run_steps(plant, ctrl, ex: Exchange, st: Stages, t0: float, h: float, N: int
             if pacer is not None:
                 tw = perf()
                 pacer.wait(k)
-                tw2 = perf()
-                p_wait += tw2 - tw
-                ta += tw2 - tw
+                ta += perf() - tw
             tb = perf()
             ctrl(t, meas, res)
             tc = perf()
@@ -168,7 +165,7 @@ def run_steps(plant, ctrl, ex: Exchange, st: Stages, t0: float, h: float, N: int
         prog.loop_time_s = perf() - loop0
     finally:
         prog.steps_done = k + 1 if prog.completed else max(k, 0)
-        prof += (p_plant, p_ctrl, p_obs, p_chk, p_wait)
+        prof += (p_plant, p_ctrl, p_obs, p_chk)
 
 
 def controller_check(names: list[str], run_name: str):

@@ -118,7 +118,7 @@ class _LogRouter:
 
         self._slaves = weakref.WeakValueDictionary()
         self._ids = itertools.count(1)
-        self._proxy = None  # (ctypes logger with the native proxy, or the plain Python callback)
+        self._keep = None  # the Python callback behind the proxy (it must outlive the proxy)
 
     def _route(self, env, name, status, category, message):
         slave = self._slaves.get(env or 0)
@@ -133,8 +133,8 @@ class _LogRouter:
         """(the logger for fmi2CallbackFunctions, the componentEnvironment value for ``slave``)"""
         from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
-        if self._proxy is None:
-            self._keep = fmi2CallbackLoggerTYPE(self._route)  # must outlive the proxy that calls it
+        if self._keep is None:
+            self._keep = fmi2CallbackLoggerTYPE(self._route)
         cb = fmi2CallbackFunctions()
         cb.logger = self._keep
         try:
@@ -145,10 +145,9 @@ class _LogRouter:
             addLoggerProxy(ctypes.byref(cb))  # cb.logger is now the native proxy
         except Exception:  # no proxy library: messages arrive unformatted
             pass
-        self._proxy = cb.logger
         key = next(self._ids)
         self._slaves[key] = slave
-        return self._proxy, key
+        return cb.logger, key
 
 
 _LOG_ROUTER = _LogRouter()
@@ -197,7 +196,7 @@ class FMUSlave:
                                  f"and was already instantiated in this process; use isolation: process "
                                  f"(each run then gets its own worker process)")
             _INSTANTIATED_ONCE.add(self.sha256)
-        if self.fmi_version.startswith("2"):
+        if self._v2:
             lib = self.unzipdir / "binaries" / _platform_dir() / (ident + _shared_suffix())
             if not lib.is_file():
                 raise CosimError(f"{self.path}: no binary for this platform ({lib.relative_to(self.unzipdir)} missing)")
@@ -280,14 +279,14 @@ class FMUSlave:
         """Set real-valued start values (already converted to the FMU's declared units)."""
         for name, value in values.items():
             vr = self.vars[name].valueReference
-            if self.fmi_version.startswith("2"):
+            if self._v2:
                 self._guard(f"fmi2SetReal({name})", lambda: self._fmu.setReal([vr], [float(value)]))
             else:
                 self._guard(f"fmi3SetFloat64({name})", lambda: self._fmu.setFloat64([vr], [float(value)]))
 
     def initialize(self, start: float, stop: float) -> None:
         self.time = start
-        if self.fmi_version.startswith("2"):
+        if self._v2:
             self._guard("fmi2SetupExperiment", lambda: self._fmu.setupExperiment(startTime=start, stopTime=stop))
             self._guard("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
             self._guard("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
@@ -335,10 +334,8 @@ class FMUSlave:
         """Resolve ``names`` once; return the array that :meth:`read_outputs` fills in place."""
         vrs = [self.vars[n].valueReference for n in names]
         self._out_vr = (ctypes.c_uint32 * len(vrs))(*vrs)
-        self._out_n = len(vrs)
         self._out_buf = (ctypes.c_double * len(vrs))()
         self.outputs = np.ctypeslib.as_array(self._out_buf)
-        self._out_names = list(names)
         self.read_outputs = self._transfer(self._raw_get, "fmi2GetReal" if self._v2 else "fmi3GetFloat64",
                                            self._out_vr, self._out_buf, self.outputs)
         return self.outputs
@@ -347,7 +344,6 @@ class FMUSlave:
         """Resolve ``names`` once; return the array that :meth:`write_inputs` sends."""
         vrs = [self.vars[n].valueReference for n in names]
         self._in_vr = (ctypes.c_uint32 * len(vrs))(*vrs)
-        self._in_n = len(vrs)
         self._in_buf = (ctypes.c_double * len(vrs))()
         self.inputs = np.ctypeslib.as_array(self._in_buf)
         self.write_inputs = self._transfer(self._raw_set, "fmi2SetReal" if self._v2 else "fmi3SetFloat64",

@@ -23,18 +23,17 @@ COMMANDS = ("u_P", "u_N")
 
 
 class Delay:
-    """Command manipulator: the input applied on [t_k, t_k+1) is u_{k-d} (0 V for k < d)."""
+    """Command manipulator: the input applied on [t_k, t_k+1) is u_{k-d} (0 V for k < d), d >= 1
+    (without a delay the master applies the reply itself)."""
 
     def __init__(self, d: int):
+        if d < 1:
+            raise ValueError("Delay needs d >= 1")
         self.d = d
         self.history = np.zeros((d + 1, 2))  # ring of commanded inputs
 
     def apply(self, k, t, ex):
         d, res, inputs = self.d, ex.res, ex.inputs
-        if d == 0:
-            inputs[0] = res[0]
-            inputs[1] = res[1]
-            return
         hist = self.history
         slot = hist[k % (d + 1)]
         slot[0] = res[0]

@@ -26,14 +26,14 @@ from controller.link import ControllerError
 
 from .algorithm import PROFILE_KEYS, Exchange, Progress, Stages, controller_check, reply_into, run_steps
 from .errors import CosimError, SimulationFault
-from .manipulators import Delay, Events, plan_events
+from .manipulators import MEASURED, Delay, Events, plan_events
 from .pacing import Pacer
 from .sensors import Sensors, active as sensors_active
-from .observers import PHYSICAL_RANGE, ProgressBar, RangeCheck  # noqa: F401  (PHYSICAL_RANGE re-exported)
+from .observers import ProgressBar, RangeCheck
 from .recording import Recorder, sanitize, utc_now, versions, write_json_atomic, write_mat
 from .units import parse_unit
 
-MEASUREMENTS = ["y", "v", "a", "p_P", "p_N", "T_P", "T_N"]
+MEASUREMENTS = list(MEASURED)
 
 
 @dataclass
@@ -248,9 +248,10 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
         manifest["controller_pid"] = ctrl.pid
         manifest["controller_link"] = getattr(ctrl, "transport", "in-process")  # "shm" or "socket"
         manifest["events"] = [p.manifest(t0, h, sc.events[p.index]) for p in planned]
-        if sensors_active(sc.sensors):
+        sensed = sensors_active(sc.sensors)
+        if sensed:
             manifest["sensors"] = sc.sensors.model_dump(mode="json")
-        meas_m = [Sensors(sc.sensors, sc.seed, t0, h, N)] if sensors_active(sc.sensors) and closed_loop else []
+        meas_m = [Sensors(sc.sensors, sc.seed, t0, h, N)] if sensed and closed_loop else []
         if any(p.stage == "measurement" for p in planned):
             meas_m.append(Events("measurement", planned))
         ex, take_meas = _exchange(plant, ctrl, closed_loop, bool(meas_m))
@@ -264,12 +265,11 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
             cmd_m.append(Events("command", planned))
         plant_m = [Events("plant", planned, slave)] if any(p.stage == "plant" for p in planned) else []
         stages = Stages(output_observers=[RangeCheck(ex.output_names)], measurement=meas_m,
-                        command=cmd_m, plant=plant_m, exchange_observers=[rec.apply])
+                        command=cmd_m, plant=plant_m, exchange_observers=[rec])
         if progress:
             bar = ProgressBar(N, sc.name, run_name)
             closers.append(bar.close)
             stages.exchange_observers.append(bar)
-        stages.exchange_observers = [_as_stage(o) for o in stages.exchange_observers]
         if sc.realtime.enabled:
             pacer = Pacer(t0, h, N, sc.realtime.rtf, sc.realtime.overrun, sc.realtime.miss_after_s,
                           sc.realtime.spin_for(h))
@@ -279,7 +279,7 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
             run_steps(plant, reply_into(ctrl, ex, run_name), ex, stages, t0, h, N,
                       controller_check(ex.controller_names, run_name), take_meas, prog, pacer)
         finally:
-            rec.write_s_in_loop = rec.write_s
+            loop_writes = rec.write_s  # blocks written while the loop ran (runs over CHUNK rows)
         manifest["complete"] = True
     except SimulationFault as e:
         error = e
@@ -311,9 +311,8 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
     manifest["steps"] = prog.steps_done
     if manifest["steps"]:
         per = prog.prof / manifest["steps"] * 1e6
-        breakdown = dict(zip(PROFILE_KEYS, per[:4].tolist()))
-        if rec is not None:  # blocks written while the loop ran (runs over CHUNK rows), apart
-            loop_writes = rec.write_s_in_loop
+        breakdown = dict(zip(PROFILE_KEYS, per.tolist()))
+        if rec is not None:  # the blocks written while the loop ran, apart
             breakdown["recording"] -= loop_writes / manifest["steps"] * 1e6
             breakdown["recording_writes"] = loop_writes / manifest["steps"] * 1e6
         manifest["step_breakdown_us"] = breakdown
@@ -345,19 +344,6 @@ def run_one(sc, run_name: str, make_controller, out_root: Path, *, progress: boo
     return result
 
 
-class _Call:
-    """Adapts a plain function (k, t, ex) to the stage interface (an object with apply)."""
-
-    __slots__ = ("apply",)
-
-    def __init__(self, fn):
-        self.apply = fn
-
-
-def _as_stage(o):
-    return o if hasattr(o, "apply") else _Call(o)
-
-
 def _exchange(plant, ctrl, closed_loop: bool, manipulated: bool):
     """The Exchange of a run, and the function that copies the measurements out of the outputs
     (None when they are the first seven outputs in order and no manipulator changes them: then
@@ -375,7 +361,7 @@ def _exchange(plant, ctrl, closed_loop: bool, manipulated: bool):
     else:
         meas = np.zeros(len(MEASUREMENTS))
     ex = Exchange(outputs=outputs, meas=meas, inputs=plant.inputs, output_names=list(names),
-                  controller_names=list(ctrl.output_names), closed_loop=closed_loop)
+                  controller_names=list(ctrl.output_names))
     return ex, take
 
 

@@ -53,8 +53,6 @@ class RangeCheck:
 class ProgressBar:
     """A tqdm bar on stderr, updated every 64 steps (shown only for runs longer than a second)."""
 
-    EVERY = 64
-
     def __init__(self, total: int, scenario: str, run: str):
         from tqdm import tqdm
 

@@ -32,8 +32,8 @@ class Recorder:
     Columns: ``time, y_d, e, <output_names>, u_P, u_N, <controller signals but u_P, u_N>`` (a
     controller signal named like an output gets the prefix ``ctrl_``). ``y_d`` is the controller's
     own y_d(t_k) when it reports one, else the scenario's reference evaluated at t_k; e = y - y_d.
-    ``extra`` adds columns recorded by manipulators (name -> a function returning its value array
-    of the recorded rows, evaluated at the end)."""
+    ``measured`` adds the values sent to the controller (``meas_<name>``), when a manipulator
+    changes them."""
 
     def __init__(self, path: Path, output_names: list[str], controller_names: list[str], t0: float,
                  h: float, N: int, every: int, exchange, reference=None, measured: list[str] | None = None):
@@ -48,15 +48,13 @@ class Recorder:
         self.columns = (["time", "y_d", "e"] + self.out_names + ["u_P", "u_N"]
                         + [n if n not in taken else f"ctrl_{n}" for n in extra]
                         + [f"meas_{n}" for n in self.measured])
-        self.total = N // every + 1 + (1 if N % every else 0)
-        cap = min(self.total, CHUNK)
+        cap = min(N // every + 1 + (1 if N % every else 0), CHUNK)  # rows of the whole run, at most CHUNK
         self.Y = np.empty((cap, len(self.out_names)))
         self.U = np.empty((cap, 2))
         self.R = np.empty((cap, len(self.ctrl_names)))
         self.M = np.empty((cap, len(self.measured)))
         self.cap, self._n, self.rows_written = cap, [0], 0
         self.write_s = 0.0  # seconds spent writing blocks to the CSV
-        self.write_s_in_loop = 0.0  # of which while the loop ran (set by the master)
         self.blocks: list[np.ndarray] = []
         self._f = open(self.path, "w", newline="")
         self._f.write(",".join(self.columns) + "\n")
@@ -94,10 +92,6 @@ class Recorder:
                 M[j] = meas
             cell[0] = j + 1
         return apply
-
-    @property
-    def rows(self) -> int:
-        return self.rows_written + self.n
 
     def _steps(self, first_row: int, n: int) -> np.ndarray:
         k = np.arange(first_row, first_row + n, dtype=np.int64) * self.every

@@ -77,14 +77,11 @@ class FigureWorker:
             self.launch()
 
     def launch(self) -> None:
-        from . import ONE_THREAD_ENV
+        from . import child_env
 
-        env = {**ONE_THREAD_ENV, **os.environ}
-        root = str(Path(__file__).resolve().parents[1])
-        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         try:
             self.proc = subprocess.Popen([sys.executable, "-m", "cosim.render"], stdin=subprocess.PIPE,
-                                         stdout=subprocess.PIPE, env=env)
+                                         stdout=subprocess.PIPE, env=child_env())
         except OSError as e:
             self._broken = f"the figure process did not start ({e})"
         with self._lock:
@@ -171,11 +168,6 @@ class FigureWorker:
             errors.append(f"{', '.join(lost)}: not drawn ({why})")
         if errors:
             raise CosimError("figures failed: " + "; ".join(errors))
-
-    def kill(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
 
 
 def draw_run(data, out_dir: Path, title: str, events=(), lateness=None) -> None:

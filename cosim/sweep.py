@@ -449,11 +449,7 @@ class ControllerServer:
             return self.address
         self.stop()
         self.tmpdir = tempfile.mkdtemp(prefix="ctl-sweep-")
-        pkg_root = str(Path(__import__("controller").__file__).resolve().parents[1])
-        env = dict(os.environ)
-        env["PYTHONPATH"] = pkg_root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-        for k, v in ONE_THREAD_ENV.items():
-            env.setdefault(k, v)
+        env = child_env()
         cmd = [sys.executable, "-m", "controller.serve", "--listen", f"unix:{self.tmpdir}/ctl.sock", "--forever",
                "--parent-pid", str(os.getpid()), "--spin-us", str(self.spin_us), "--remove-dir", self.tmpdir]
         with open(os.path.join(self.tmpdir, "stderr.log"), "wb") as log:
@@ -560,7 +556,7 @@ def _manifest_fmu_sha(run_dir) -> str | None:
         return None
 
 
-from . import ONE_THREAD_ENV  # noqa: E402  (one BLAS thread in workers and controller servers)
+from . import ONE_THREAD_ENV, child_env  # noqa: E402  (one BLAS thread in workers and controller servers)
 
 _BUSY = False
 _INTERRUPTED = False
