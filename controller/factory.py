@@ -34,8 +34,9 @@ def _designed(kind: str, inputs: list, make):
 
 
 def build_controller(config: dict):
-    """-> (controller, info). controller has .output_names and .step(t, meas) -> tuple of floats;
-    info is a JSON-able dict with the design (ISMDesign/CFDesign.as_dict())."""
+    """-> (controller, info). controller has .output_names and .step(t, meas) -> tuple of floats
+    (wrapped with config["estimator"] when it names one); info is a JSON-able dict with the
+    design (ISMDesign/CFDesign.as_dict())."""
     if not isinstance(config, dict):
         raise ConfigError("config must be a dict")
     extra = set(config) - CONFIG_KEYS
@@ -68,6 +69,8 @@ def build_controller(config: dict):
         cf_design = _designed("cf", [config["model"], settings], lambda: design_cf(model, s))
         ctl = CFController(model, reference, s, h=h, design=cf_design)
         design = cf_design.as_dict()
+    from .estimators import with_estimator
+    ctl = with_estimator(ctl, {**config, "h": h})  # v, a estimated from y (sensors.measured)
     return ctl, {"controller": kind, "name": config.get("name", kind.upper()), "h": h, "design": design}
 
 

@@ -262,8 +262,6 @@ class Session:
         try:
             from .factory import build_controller
             ctl, info = build_controller(msg["config"])
-            from .estimators import with_estimator
-            ctl = with_estimator(ctl, msg["config"])  # v, a estimated from y (sensors.measured)
         except Exception as exc:
             chan.close()
             text = " ".join(str(exc).split())
@@ -357,7 +355,8 @@ class Session:
         try:
             self.out_struct.pack_into(self.chan.out_buf, self.out_at, seq, *outs, compute_us)
         except (struct.error, TypeError) as exc:
-            self.chan.send(error_frame(seq, f"controller step returned {len(outs)} values, expected "
+            got = f"{len(outs)} values" if hasattr(outs, "__len__") else f"a {type(outs).__name__}"
+            self.chan.send(error_frame(seq, f"controller step returned {got}, expected "
                                             f"{self.out_struct.size // 8 - 2} numbers ({exc})"))
             return
         self.chan.flush_output()

@@ -94,13 +94,14 @@ def fmu_source_hash(path: Path | str) -> str | None:
         return None
 
 
-def _platform() -> tuple[str, str]:
+def _platform() -> str:
+    """The FMI platform folder of the binaries (Linux only: the libraries are .so files)."""
     import platform
 
     if not sys.platform.startswith("linux"):
         raise BuildError(f"building the plant FMU is supported on Linux only (this is {sys.platform})")
     machine = platform.machine().lower()
-    return ("linux64" if machine in ("x86_64", "amd64") else f"{machine}-linux"), ".so"
+    return "linux64" if machine in ("x86_64", "amd64") else f"{machine}-linux"
 
 
 def _compiler() -> str:
@@ -119,7 +120,16 @@ def _fmi_headers() -> Path:
     return d
 
 
-def _stage_resources(res: Path, tag: str, digest: str) -> tuple[str, Path]:
+def _python_include() -> str:
+    include = sysconfig.get_paths()["include"]
+    if not (Path(include) / "Python.h").is_file():
+        raise BuildError(f"building the plant FMU needs the Python headers (Python.h not found in {include}; "
+                         f"install the python3-dev package of this Python)")
+    return include
+
+
+def _stage_resources(res: Path, tag: str, digest: str) -> str:
+    """Copy the boot module and the physics core into ``res``; the boot module's name."""
     boot = f"epplant_{tag}"
     core = res / f"{boot}_core"
     (core / "data").mkdir(parents=True)
@@ -131,8 +141,8 @@ def _stage_resources(res: Path, tag: str, digest: str) -> tuple[str, Path]:
     (core / "__init__.py").write_text(
         '"""Physics core of the ElectroPneumaticPlant FMU (a copy of plant_fmu\'s modules)."""\n'
         f'SOURCE_HASH = "{digest}"\n')
-    (res / "plant_source_hash.txt").write_text(digest + "\n")
-    return boot, core
+    (res.parent / HASH_ENTRY).write_text(digest + "\n")
+    return boot
 
 
 _WARM = r"""
@@ -165,8 +175,7 @@ def _cc(cc: str, args: list[str], cwd: Path) -> None:
                          f"{proc.stderr.strip()[-3000:]}")
 
 
-def _compile(stage: Path, bindir: Path, suffix: str, header: str) -> None:
-    cc = _compiler()
+def _compile(stage: Path, bindir: Path, header: str, cc: str, include: str) -> None:
     src = stage / "src"
     src.mkdir()
     for f in C_SOURCES:
@@ -174,12 +183,8 @@ def _compile(stage: Path, bindir: Path, suffix: str, header: str) -> None:
     (src / "model.h").write_text(header)
     common = ["-std=gnu99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra",
               "-Werror=implicit-function-declaration", f"-ffile-prefix-map={stage}=.", "-I."]
-    _cc(cc, common + [f"-I{_fmi_headers()}", "fmi2.c", "-o", str(bindir / (MODEL_NAME + suffix)),
+    _cc(cc, common + [f"-I{_fmi_headers()}", "fmi2.c", "-o", str(bindir / (MODEL_NAME + ".so")),
                       "-ldl", "-lpthread", "-lm"], src)
-    include = sysconfig.get_paths()["include"]
-    if not (Path(include) / "Python.h").is_file():
-        raise BuildError(f"building the plant FMU needs the Python headers (Python.h not found in {include}; "
-                         f"install the python3-dev package of this Python)")
     _cc(cc, common + [f"-I{include}", "bridge.c", "-o", str(bindir / BRIDGE_FILE)], src)
 
 
@@ -205,7 +210,8 @@ def build_fmu(out: Path | str | None = None) -> Path:
     from . import fmu_export
 
     out = Path(out) if out is not None else default_fmu_path()
-    platform_dir, suffix = _platform()
+    platform_dir = _platform()
+    cc, include = _compiler(), _python_include()  # what the build needs, checked before it starts
     digest = source_hash()
     tag = digest[:10]
     guid = "{" + str(uuid.UUID(digest[:32])) + "}"
@@ -214,12 +220,12 @@ def build_fmu(out: Path | str | None = None) -> Path:
         fmu = stage / "fmu"
         res = fmu / "resources"
         res.mkdir(parents=True)
-        boot, _ = _stage_resources(res, tag, digest)
+        boot = _stage_resources(res, tag, digest)
         start = _warm_kernel(res, boot)
         bindir = fmu / "binaries" / platform_dir
         bindir.mkdir(parents=True)
         header = fmu_export.model_header(guid, start, boot, BRIDGE_FILE, python_runtime())
-        _compile(stage, bindir, suffix, header)
+        _compile(stage, bindir, header, cc, include)
         (fmu / "modelDescription.xml").write_text(fmu_export.model_description(guid, start))
         out.parent.mkdir(parents=True, exist_ok=True)
         _zip(fmu, out)

@@ -35,12 +35,13 @@ from pathlib import Path
 
 import numpy as np
 from ._jit import njit
+from .parameters import B_LEAK_MAX
 
 TABLE_PATH = Path(__file__).parent / "data" / "valve_flow_table.csv"
 
 RHO0 = 1.185  # kg/m3, ISO 6358 reference density
 T0 = 293.15  # K, ISO 6358 reference temperature
-R_LAM = 0.995  # start of the laminar end of phi (the valve table's default, and the leaks')
+R_LAM = B_LEAK_MAX  # start of the laminar end of phi (the valve table's default, and the leaks')
 
 
 # ----------------------------------------------------------------------------------------------

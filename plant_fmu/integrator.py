@@ -206,18 +206,15 @@ def do_step(x, u_P, u_N, h, prm, ug, rg, coef, p_ref, T_ref, work, out):
     k4 = work[3]
     xt = work[4]
     for _ in range(n):
-        for stage in range(4):                       # classical RK4: k1 at x, k2, k3, k4 at xt
-            if stage == 0:
-                src = x
-                k = k1
-            else:
-                kp = k1 if stage == 1 else (k2 if stage == 2 else k3)
-                k = k2 if stage == 1 else (k3 if stage == 2 else k4)
+        for stage in range(4):                       # classical RK4: k1 at x; k2, k3, k4 at xt
+            src = x
+            if stage > 0:                            # xt = x + c dt k_(stage), c = 1/2, 1/2, 1
+                kp = work[stage - 1]
                 c = 1.0 if stage == 3 else 0.5
                 for i in range(N_STATES):
                     xt[i] = x[i] + c * dt * kp[i]
                 src = xt
-            rhs(src, us_P, us_N, prm, ug, rg, coef, p_ref, T_ref, k, out)
+            rhs(src, us_P, us_N, prm, ug, rg, coef, p_ref, T_ref, work[stage], out)
         for i in range(N_STATES):
             x[i] = x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     # outputs at the end of the step (same input held)

@@ -102,7 +102,7 @@ static int open_bridge(const char *resources, char *err, size_t n)
 {
     char path[4096];
     if (ensure_libpython(err, n) != 0) return -1;
-    if (own_dir(path, sizeof path - 32) != 0) {
+    if (own_dir(path, sizeof path) != 0 || strlen(path) + strlen(EPPLANT_BRIDGE_FILE) >= sizeof path) {
         snprintf(err, n, "cannot locate the FMU's binaries folder");
         return -1;
     }
@@ -303,6 +303,10 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     c->logger = probe.logger;
     c->env = probe.env;
     c->name = dup_str(probe.name);
+    if (!c->name) {                       /* out of memory: give back the instance and the bridge */
+        fmi2FreeInstance(c);
+        return NULL;
+    }
     c->logging = loggingOn ? 1 : 0;
     c->phase = INSTANTIATED;
     set_defaults(c);
