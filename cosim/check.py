@@ -46,7 +46,6 @@ class Report:
         self.path = path
         self.header: dict = {}
         self.sections: list[dict] = []
-        self.problems: list[str] = []
         self.warnings: list[str] = []
         self._problems: list[dict] = []
 
@@ -61,8 +60,11 @@ class Report:
     def item(self, text: str) -> None:
         self.sections[-1]["items"].append(text)
 
+    @property
+    def problems(self) -> list[str]:
+        return [f"{p['problem']} -> {p['fix']}" for p in self._problems]
+
     def problem(self, what: str, fix: str) -> None:
-        self.problems.append(f"{what} -> {fix}")
         self._problems.append({"problem": what, "fix": fix})
 
     def warn(self, text: str) -> None:

@@ -27,7 +27,7 @@ def feasibility(sc, run: str | None = None) -> dict:
     from controller.model import ControlModel
     from controller.trajectory import trajectory_from_spec
     from plant_fmu.flow_table import default_table, net_flow
-    from plant_fmu.parameters import DEFAULTS
+    from plant_fmu.parameters import defaults
 
     from .api import run_scenario
     from .controllers import design_model_fields
@@ -37,7 +37,7 @@ def feasibility(sc, run: str | None = None) -> dict:
     fields = design_model_fields(sc)
     model = ControlModel.from_dict({**fields, "flow": fields["flow"].as_dict()})
     traj = trajectory_from_spec(sc.reference)
-    params = {k: float(v[0]) for k, v in DEFAULTS.items() if isinstance(v[0], (int, float))}
+    params = defaults()
     for k, v in sc.plant.parameters.items():
         if isinstance(v, (int, float)):
             params[k] = float(v)

@@ -322,9 +322,6 @@ class KnownDeviation(_Strict):
                              "reason, evidence}, not a bare string")
         return v
 
-    def band(self) -> tuple[float, float]:
-        return self.value - self.tolerance, self.value + self.tolerance
-
 
 class ControllerSpec(_Strict):
     """One controller to evaluate. Exactly one of ``ism``, ``cf`` or ``fmu``."""

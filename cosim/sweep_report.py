@@ -31,26 +31,26 @@ def gate_passed(df, criteria: dict, known: dict):
     of its controller holds, or its value lies within the criterion's known-deviation band
     (``known``: '<controller>.<metric>' -> the deviation). A failed run fails; NaN where the
     controller has no criteria."""
-    from .metrics import deviation_check
+    import pandas as pd
 
     out = []
     for _, r in df.iterrows():
         crit = criteria.get(r["controller"], {})
-        if not crit:
-            out.append(math.nan)
-            continue
-        ok = r["status"] == "ok"
-        for m in crit if ok else ():
-            if _truthy_one(r.get(f"pass.{m}")):
-                continue
-            dev = known.get(f"{r['controller']}.{m}")
-            if dev is None or not deviation_check(r.get(m), dev)["within"]:
-                ok = False
-                break
-        out.append(bool(ok))
-    import pandas as pd
-
+        out.append(all(_criterion_ok(r, m, known) for m in crit) if crit else math.nan)
     return pd.Series(out, index=df.index, dtype=object)
+
+
+def _criterion_ok(r, metric: str, known: dict) -> bool:
+    """Run row ``r`` (complete) meets ``metric``'s bound, or its value lies within the band of the
+    criterion's known deviation."""
+    from .metrics import deviation_check
+
+    if r["status"] != "ok":
+        return False
+    if _truthy_one(r.get(f"pass.{metric}")):
+        return True
+    dev = known.get(f"{r['controller']}.{metric}")
+    return dev is not None and deviation_check(r.get(metric), dev)["within"]
 
 
 def _truthy_one(v) -> bool:
@@ -77,7 +77,7 @@ def pass_rates(df, criteria: dict, known: dict | None = None) -> list[dict]:
 
 
 def _truthy(s):
-    return s.map(lambda v: v is True or str(v).strip().lower() == "true")
+    return s.map(_truthy_one)
 
 
 def write_report(sw, result) -> Path:
@@ -114,7 +114,6 @@ def figures(sw, df, fig_dir: Path) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     fig_dir.mkdir(parents=True, exist_ok=True)
     ok = df[df["status"] == "ok"]
@@ -127,10 +126,7 @@ def figures(sw, df, fig_dir: Path) -> list[Path]:
     for pname, pspec in sw.spec.parameters.items():
         if pname not in ok.columns or not np.issubdtype(ok[pname].dtype, np.number):
             continue
-        n = len(metrics)
-        ncol = min(3, n)
-        nrow = int(math.ceil(n / ncol))
-        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.0 * nrow), squeeze=False)
+        fig, axes = _panel_grid(len(metrics))
         for ax, m in zip(axes.flat, metrics):
             fac, unit = SCALE.get(m, (1.0, ""))
             for c in ctrls:
@@ -151,23 +147,43 @@ def figures(sw, df, fig_dir: Path) -> list[Path]:
                     ax.plot(xs, mean, "o-", color=colors[c], label=c, ms=4)
                     if np.any(mx > mn):
                         ax.fill_between(xs, mn, mx, color=colors[c], alpha=0.2, lw=0)
-            ax.set_title(m, fontsize=9)
-            ax.set_ylabel(unit, fontsize=8)
-            ax.set_xlabel(pname, fontsize=8)
-            ax.tick_params(labelsize=7)
-            ax.grid(True, alpha=0.3)
-        for ax in list(axes.flat)[n:]:
-            ax.set_visible(False)
-        axes.flat[0].legend(fontsize=7)
+            _label_panel(ax, m, unit, pname)
         kind = "Monte Carlo: runs, binned median, 10-90 % band" if pspec.random else \
             "mean over the other parameters, min-max band"
-        fig.suptitle(f"{sw.name}: metrics against {pname} ({kind})", fontsize=10)
-        fig.tight_layout()
-        p = fig_dir / f"vs_{_safe(pname)}.png"
-        fig.savefig(p, dpi=90)
-        plt.close(fig)
-        paths.append(p)
+        paths.append(_save_grid(fig, axes, len(metrics), f"{sw.name}: metrics against {pname} ({kind})",
+                                fig_dir / f"vs_{_safe(pname)}.png"))
     return paths
+
+
+def _panel_grid(n: int):
+    """A figure of n panels, three a row (matplotlib already set to Agg by the caller)."""
+    import matplotlib.pyplot as plt
+
+    ncol = min(3, n)
+    nrow = int(math.ceil(n / ncol))
+    return plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.0 * nrow), squeeze=False)
+
+
+def _label_panel(ax, title: str, ylabel: str, xlabel: str) -> None:
+    ax.set_title(title, fontsize=9)
+    ax.set_ylabel(ylabel, fontsize=8)
+    ax.set_xlabel(xlabel, fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.grid(True, alpha=0.3)
+
+
+def _save_grid(fig, axes, n: int, title: str, path: Path) -> Path:
+    """Hide the unused panels, put the legend in the first, title, save at 90 dpi, close."""
+    import matplotlib.pyplot as plt
+
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    axes.flat[0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
 
 
 def _known(sw) -> dict:
@@ -184,21 +200,15 @@ def passrate_figures(sw, df, fig_dir: Path, known: dict) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     crit_all = sorted({m for c in sw.criteria.values() for m in c})
     if df.empty or not crit_all:
         return []
     fig_dir.mkdir(parents=True, exist_ok=True)
     df = df.assign(_gate=gate_passed(df, sw.criteria, known).map(lambda v: float(v) if v == v else math.nan))
-    from .metrics import deviation_check
-
-    for m in crit_all:  # the bound holds, or (with a known deviation) the value stays within its band;
-        col = f"pass.{m}"  # NaN for a controller without this criterion
-        df[f"_p.{m}"] = [math.nan if m not in sw.criteria.get(r["controller"], {}) else float(
-            r["status"] == "ok" and (_truthy_one(r.get(col)) or (
-                f"{r['controller']}.{m}" in known and deviation_check(r.get(m), known[f"{r['controller']}.{m}"])["within"])))
-            for _, r in df.iterrows()]
+    for m in crit_all:  # NaN for a controller without this criterion
+        df[f"_p.{m}"] = [float(_criterion_ok(r, m, known)) if m in sw.criteria.get(r["controller"], {})
+                         else math.nan for _, r in df.iterrows()]
     failing = [m for m in crit_all if (df[f"_p.{m}"] < 1.0).any()]
     accepted = {m for m in crit_all if any(k.partition(".")[2] == m for k in known)}
     panels = [("_gate", "all criteria (gate)")] + [
@@ -209,9 +219,7 @@ def passrate_figures(sw, df, fig_dir: Path, known: dict) -> list[Path]:
     for pname, pspec in sw.spec.parameters.items():
         if pname not in df.columns or not np.issubdtype(df[pname].dtype, np.number):
             continue
-        ncol = min(3, len(panels))
-        nrow = int(math.ceil(len(panels) / ncol))
-        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.0 * nrow), squeeze=False)
+        fig, axes = _panel_grid(len(panels))
         for ax, (col, title) in zip(axes.flat, panels):
             for c in ctrls:
                 d = df[df["controller"] == c]
@@ -226,21 +234,10 @@ def passrate_figures(sw, df, fig_dir: Path, known: dict) -> list[Path]:
                 ax.plot(xs, 100 * rate, "o-", color=colors[c], label=c, ms=4,
                         lw=2.0 if col == "_gate" else 1.2)
             ax.set_ylim(-5, 105)
-            ax.set_title(title, fontsize=9)
-            ax.set_ylabel("runs passing [%]", fontsize=8)
-            ax.set_xlabel(pname, fontsize=8)
-            ax.tick_params(labelsize=7)
-            ax.grid(True, alpha=0.3)
-        for ax in list(axes.flat)[len(panels):]:
-            ax.set_visible(False)
-        axes.flat[0].legend(fontsize=7)
+            _label_panel(ax, title, "runs passing [%]", pname)
         kind = "per quantile bin" if pspec.random else "share of the runs at each value, over the other parameters"
-        fig.suptitle(f"{sw.name}: pass rate against {pname} ({kind})", fontsize=10)
-        fig.tight_layout()
-        p = fig_dir / f"passrate_vs_{_safe(pname)}.png"
-        fig.savefig(p, dpi=90)
-        plt.close(fig)
-        paths.append(p)
+        paths.append(_save_grid(fig, axes, len(panels), f"{sw.name}: pass rate against {pname} ({kind})",
+                                fig_dir / f"passrate_vs_{_safe(pname)}.png"))
     return paths
 
 
