@@ -1,6 +1,6 @@
 """Every figure of the speed table (issue 13) in one run, side by side for one or more code trees.
 
-    .venv/bin/python bench/bench_run.py [--repeat 5] [--quick]
+    .venv/bin/python bench/bench_run.py [--repeat 5] [--points 4]
     .venv/bin/python bench/bench_run.py --code /tmp/old --python /tmp/oldvenv/bin/python --code .
 
 Each ``--code DIR`` is a source tree of this project (a checkout of any commit); the n-th

@@ -171,10 +171,11 @@ def compare(paths: list[str], overrides: list[str], out: Path, reference: str | 
             if save_reference_dir and res.complete:
                 save_reference(res.directory, Path(save_reference_dir) / sc.name / spec.name)
             rows.append(row)
+    series = {}  # run directory -> its time series, read once for the tables and the figures
     for sc in scenarios:  # per run: its response to each event, and the errors of estimated v, a
         for r in rows:
             if r["scenario"] == sc.name and r["directory"] and r["complete"]:
-                data = read_timeseries(Path(r["directory"]) / "timeseries.csv")
+                data = series[r["directory"]] = read_timeseries(Path(r["directory"]) / "timeseries.csv")
                 d = disturbances(sc, Path(r["directory"]), data)
                 if d:
                     r["disturbances"] = d
@@ -184,7 +185,7 @@ def compare(paths: list[str], overrides: list[str], out: Path, reference: str | 
     claims = paper_claims(rows, claim_devs)
     sclaims = study_claims(scenarios, rows)
     out.mkdir(parents=True, exist_ok=True)
-    figures = _figures(scenarios, rows, out)
+    figures = _figures(scenarios, rows, out, series)
     passed = all(r["complete"] for r in rows) and all(c["gate"] for r in rows for c in r["criteria"]) \
         and all(c["gate"] for c in claims) and all(r.get("reference", {"passed": True})["passed"] for r in rows)
     checks = [c for r in rows for c in r["criteria"]] + claims
@@ -363,7 +364,8 @@ def _disturbance_section(rows) -> list[str]:
     return L
 
 
-def _figures(scenarios, rows, out: Path) -> list[Path]:
+def _figures(scenarios, rows, out: Path, series: dict) -> list[Path]:
+    """The report's figures; ``series``: the time series already read, by run directory."""
     from .plots import events_marked, fig_chattering, fig_position, fig_pressures, fig_summary, fig_voltages
 
     figs = []
@@ -372,8 +374,8 @@ def _figures(scenarios, rows, out: Path) -> list[Path]:
         for r in rows:
             if r["scenario"] == sc.name and r["directory"]:
                 f = Path(r["directory"]) / "timeseries.csv"
-                if f.is_file():
-                    runs[r["controller"]] = read_timeseries(f)
+                if r["directory"] in series or f.is_file():
+                    runs[r["controller"]] = series.get(r["directory"]) or read_timeseries(f)
                     marks = marks or event_times(r["directory"])
         runs = {k: v for k, v in runs.items() if len(v["time"]) > 1}
         if not runs:
