@@ -84,25 +84,22 @@ def model_description(guid: str, output_start: list[float]) -> str:
           '  </LogCategories>',
           '  <DefaultExperiment startTime="0.0" stopTime="1.0" stepSize="0.001"/>',
           '  <ModelVariables>']
-    vr = 0
-    index = {}
+    index = {}  # name -> its 1-based index among the ScalarVariables (listed in value-reference order)
 
-    def var(name, unit, desc, attrs, start):
-        nonlocal vr
+    def var(vr, name, unit, desc, attrs, start):
         index[name] = vr + 1
         L.append(f'    <ScalarVariable name="{name}" valueReference="{vr}" description={quoteattr(desc)} {attrs}>')
         L.append(f'      <Real unit={quoteattr(unit)} start="{_num(start)}"/>')
         L.append('    </ScalarVariable>')
-        vr += 1
 
-    for name, (unit, desc) in INPUTS.items():
-        var(name, unit, desc, 'causality="input" variability="continuous"', 0.0)
-    for name, value in zip(OUTPUT_NAMES, output_start):
+    for i, (name, (unit, desc)) in enumerate(INPUTS.items()):
+        var(VR_INPUT0 + i, name, unit, desc, 'causality="input" variability="continuous"', 0.0)
+    for i, (name, value) in enumerate(zip(OUTPUT_NAMES, output_start)):
         unit, desc = OUTPUTS[name]
-        var(name, unit, desc, 'causality="output" variability="continuous" initial="exact"', value)
-    for name, (value, unit, desc) in P.DEFAULTS.items():
+        var(VR_OUTPUT0 + i, name, unit, desc, 'causality="output" variability="continuous" initial="exact"', value)
+    for i, (name, (value, unit, desc)) in enumerate(P.DEFAULTS.items()):
         variability = "tunable" if name in P.TUNABLE else "fixed"
-        var(name, unit, desc, f'causality="parameter" variability="{variability}"', value)
+        var(VR_PARAM0 + i, name, unit, desc, f'causality="parameter" variability="{variability}"', value)
     L += ['  </ModelVariables>', '  <ModelStructure>', '    <Outputs>']
     L += [f'      <Unknown index="{index[n]}" dependencies=""/>' for n in OUTPUT_NAMES]
     # the outputs are 'exact' at initialisation (start values), so there are no InitialUnknowns

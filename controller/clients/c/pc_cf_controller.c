@@ -797,8 +797,9 @@ int main(int argc, char **argv)
             key_path = val;
             i++;
         } else if (val && strcmp(arg, "--spin-us") == 0) {
-            spin_s = strtod(val, NULL) * 1e-6;
-            if (!(spin_s >= 0)) {
+            char *end;
+            spin_s = strtod(val, &end) * 1e-6;
+            if (end == val || *end != '\0' || !(spin_s >= 0)) {
                 logf_("--spin-us: expected a number of microseconds >= 0, got %s", val);
                 return 2;
             }
